@@ -1,0 +1,1 @@
+"""legdrop_analysis: stream checks, drop segmentation, filters and work-loop energies."""

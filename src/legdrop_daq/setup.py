@@ -1,0 +1,29 @@
+"""ament_python package legdrop_daq (see package.xml for what it holds)."""
+
+from setuptools import find_packages, setup
+
+package_name = "legdrop_daq"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "tests"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="legdrop maintainers",
+    maintainer_email="maintainers@users.noreply.legdrop.example",
+    description=(
+        "Acquisition for the legdrop drop bench: the topic contract, the AS5311 "
+        "encoder reader, the Arduino force bridge and its firmware."
+    ),
+    license="BSD-3-Clause",
+    entry_points={
+        "console_scripts": [
+            "condition_node = legdrop_daq.condition_node:main",
+        ],
+    },
+)

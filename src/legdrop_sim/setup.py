@@ -1,0 +1,29 @@
+"""ament_python package legdrop_sim (see package.xml for what it holds)."""
+
+from setuptools import find_packages, setup
+
+package_name = "legdrop_sim"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "tests"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="legdrop maintainers",
+    maintainer_email="maintainers@users.noreply.legdrop.example",
+    description=(
+        "Simulation for the legdrop drop bench: the leg model, sensor models "
+        "and nodes that publish the hardware topics."
+    ),
+    license="BSD-3-Clause",
+    entry_points={
+        "console_scripts": [
+            "pattern_node = legdrop_sim.pattern_node:main",
+        ],
+    },
+)
