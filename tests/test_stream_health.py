@@ -1,0 +1,97 @@
+"""Stream health bookkeeping: counts, gaps, duplicates, order, flags, rate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from legdrop_analysis.stream_health import StreamHealth
+from legdrop_daq.contract import ENCODER, FORCE, EncoderFlag
+
+
+def batch(indices, rate=8000.0, t0=100.0, flags=None) -> np.ndarray:
+    idx = np.asarray(indices, dtype=float)
+    table = np.zeros((len(idx), 4))
+    table[:, 0] = idx
+    table[:, 1] = t0 + idx / rate
+    table[:, 2] = 0.25
+    if flags is not None:
+        table[:, 3] = flags
+    return table
+
+
+def test_contiguous_batches_are_intact_and_the_rate_comes_from_the_stamps():
+    health = StreamHealth(ENCODER)
+    for start in range(0, 8000, 80):
+        health.update(batch(range(start, start + 80)))
+    assert health.samples == 8000
+    assert health.batches == 100
+    assert health.gaps == health.missing == health.duplicates == health.out_of_order == 0
+    assert health.intact
+    # 7999 sample periods over 7999/8000 s
+    assert health.rate_hz == pytest.approx(8000.0, rel=1e-12)
+
+
+def test_rate_uses_stamps_not_the_sample_count():
+    health = StreamHealth(FORCE)
+    health.update(batch(range(10), rate=1000.0))
+    health.update(batch(range(20, 30), rate=1000.0))  # 10 lost
+    assert health.rate_hz == pytest.approx(1000.0)
+    assert health.samples == 20
+
+
+def test_gap_inside_and_between_batches_counts_missing_samples():
+    health = StreamHealth(ENCODER)
+    health.update(batch([0, 1, 2, 5, 6]))  # 3, 4 missing
+    health.update(batch([10, 11]))  # 7, 8, 9 missing
+    assert health.gaps == 2
+    assert health.missing == 5
+    assert not health.intact
+
+
+def test_repeated_batch_counts_duplicates_and_out_of_order():
+    health = StreamHealth(ENCODER)
+    health.update(batch(range(4)))
+    health.update(batch(range(3, 6)))  # 3 repeats the last one
+    assert health.duplicates == 1
+    health.update(batch([1, 2, 6]))  # late 1 and 2
+    assert health.out_of_order == 2
+    assert health.gaps == 0  # 6 follows 5: the late samples do not open a gap
+    assert health.last_index == 6
+    assert not health.intact
+
+
+def test_flagged_samples_are_counted_per_bit():
+    flags = [0, int(EncoderFlag.LATE), int(EncoderFlag.LATE | EncoderFlag.PARITY_ERROR), 0]
+    health = StreamHealth(ENCODER)
+    health.update(batch(range(4), flags=flags))
+    assert health.flagged == 2
+    assert health.flag_counts == {"LATE": 2, "PARITY_ERROR": 1}
+    assert health.intact  # flagged samples are delivered samples
+
+
+def test_rejected_batch_is_counted_and_its_reason_kept():
+    health = StreamHealth(ENCODER)
+    health.update(batch(range(4)))
+    health.reject("legdrop/encoder/samples batch: data holds 3 values")
+    assert health.rejected_batches == 1
+    assert "data holds 3 values" in health.summary()["last_error"]
+    assert "REJECTED 1" in health.line()
+    assert not health.intact
+
+
+def test_stamps_that_do_not_increase_are_counted():
+    health = StreamHealth(ENCODER)
+    table = batch(range(4))
+    table[2, 1] = table[1, 1]
+    health.update(table)
+    assert health.stamps_not_increasing == 1
+    assert not health.intact
+
+
+def test_nothing_received_is_not_intact_and_has_no_rate():
+    health = StreamHealth(ENCODER)
+    health.update(np.empty((0, 4)))
+    assert health.batches == 1
+    assert health.rate_hz is None
+    assert not health.intact
