@@ -1,0 +1,31 @@
+# legdrop: `make demo` runs the demo, `make test` the whole test suite.
+# Both call `make setup` first, which creates .venv and installs everything
+# into it (no root needed); it does nothing when nothing changed.
+
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PACKAGES := src/legdrop_daq src/legdrop_analysis src/legdrop_sim
+SETUP_STAMP := $(VENV)/.legdrop-setup
+SETUP_INPUTS := Makefile requirements.txt \
+	$(foreach p,$(PACKAGES),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
+
+.PHONY: setup demo test clean
+
+setup: $(SETUP_STAMP)
+
+$(SETUP_STAMP): $(SETUP_INPUTS)
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet -r requirements.txt
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation --use-pep517 $(foreach p,$(PACKAGES),-e $(p))
+	@touch $@
+	@echo "setup: $(VENV) is ready"
+
+demo: setup
+	$(PY) scripts/demo.py
+
+test: setup
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+clean:
+	rm -rf $(VENV) build install log .pytest_cache

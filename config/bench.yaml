@@ -1,0 +1,51 @@
+# ROS 2 parameters of the drop bench (figures from DESIGN.md).
+#
+#   ros2 run legdrop_daq condition_node --ros-args --params-file config/bench.yaml
+#
+# Each section is read by the node of that name; a node ignores the other
+# sections. The encoder, force bridge and analysis nodes arrive with their
+# issues (5, 6, 4); their sections below hold the bench's figures already,
+# under the parameter names those issues give.
+
+# The condition of the drops that follow (legdrop/condition). Change it
+# between trials: ros2 param set /condition_node drop slow
+condition_node:
+  ros__parameters:
+    setup: spring_only        # spring_only, diaphragm, hydraulic_1214H, hydraulic_1210M
+    orifice: ""               # damper orifice setting; empty for none
+    drop: free                # free or slow
+    height_m: 0.14            # foot clearance at release (reference experiments)
+    mass_kg: 0.408            # drop mass
+
+# AS5311 linear encoder on the Pi's SPI bus (DESIGN.md 1).
+encoder_node:
+  ros__parameters:
+    backend: spidev           # spidev, gpio or emulated
+    bus: 0                    # /dev/spidev<bus>.<device>
+    device: 0
+    clock_hz: 1000000         # the AS5311 takes 0..1 MHz
+    rate_hz: 8000.0
+    batch_period_s: 0.01
+    zero_offset_m: 0.0
+    direction: 1              # +1 or -1: sign of hip height along the strip
+    joint_name: slider
+    dashboard_rate_hz: 100.0  # legdrop/encoder/joint_state; 0 = off
+
+# Arduino Uno force channel over USB serial (DESIGN.md 5).
+force_bridge_node:
+  ros__parameters:
+    port: /dev/ttyACM0
+    baud: 250000
+    adc_reference_v: 5.0      # Uno default reference (AVcc)
+    batch_period_s: 0.01
+    dashboard_rate_hz: 100.0  # legdrop/force/wrench; 0 = off
+    # The calibration of your force sensor (newtons per volt, zero) comes
+    # from your own calibration; it is not a figure of the design.
+
+# Drop segmentation and work loops (DESIGN.md 2).
+analysis_node:
+  ros__parameters:
+    mass_kg: 0.408
+    # The original study's moving-average spans, in samples.
+    encoder_span_samples: 35  # 4.4 ms at 8 kHz
+    force_span_samples: 200   # 200 ms at 1 kHz
