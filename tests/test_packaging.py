@@ -23,6 +23,7 @@ ROSDEP_KEYS = {
     "serial": "python3-serial",
     "yaml": "python3-yaml",
     "matplotlib": "python3-matplotlib",
+    "rosbags": "python3-rosbags-pip",
 }
 ROS_PACKAGES = {
     "rclpy", "rcl_interfaces", "std_msgs", "sensor_msgs", "geometry_msgs",
@@ -98,6 +99,12 @@ def test_exec_depends_are_exactly_what_the_code_imports(package):
             needed[module] = where
         else:
             pytest.fail(f"{package}/{where} imports {module!r}: add its rosdep key to this test")
+    if package == "legdrop_daq":
+        # the recorder and the player import the contract's message types by name
+        from legdrop_daq.contract import TOPICS
+
+        for spec in TOPICS:
+            needed.setdefault(spec.msgtype.split("/")[0], "contract.TOPICS")
     missing = {key: where for key, where in needed.items() if key not in declared}
     assert not missing, f"{package}/package.xml lacks exec_depend for {missing}"
     unused = declared - set(needed)

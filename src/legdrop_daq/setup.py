@@ -24,6 +24,8 @@ setup(
     entry_points={
         "console_scripts": [
             "condition_node = legdrop_daq.condition_node:main",
+            "legdrop-record = legdrop_daq.record:main",
+            "legdrop-play = legdrop_daq.play:main",
         ],
     },
 )

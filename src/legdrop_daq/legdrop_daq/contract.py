@@ -54,6 +54,7 @@ __all__ = [
     "SAMPLE_LABEL",
     "SLIDER_JOINT",
     "STAMP",
+    "TOPICS",
     "VALUE",
     "WORK_LOOP",
     "WORK_LOOP_TOPIC",
@@ -66,8 +67,11 @@ __all__ = [
     "ForceFlag",
     "QosSpec",
     "TableLayout",
+    "TopicSpec",
     "parse_condition",
     "rclpy_qos",
+    "rosbags_qos",
+    "topic_spec",
 ]
 
 # --------------------------------------------------------------------------
@@ -160,6 +164,40 @@ def rclpy_qos(spec: QosSpec) -> Any:
             if spec.durability == "transient_local"
             else DurabilityPolicy.VOLATILE
         ),
+    )
+
+
+def rosbags_qos(spec: QosSpec) -> Any:
+    """The rosbags ``Qos`` for ``spec``: what a bag records as the offered QoS."""
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    # RMW_DURATION_INFINITE (2**63 - 1 ns), as Jazzy's rosbag2 records it
+    infinite = QosTime(sec=9223372036, nsec=854775807)
+    return Qos(
+        history=QosHistory.KEEP_LAST,
+        depth=spec.depth,
+        reliability=(
+            QosReliability.RELIABLE
+            if spec.reliability == "reliable"
+            else QosReliability.BEST_EFFORT
+        ),
+        durability=(
+            QosDurability.TRANSIENT_LOCAL
+            if spec.durability == "transient_local"
+            else QosDurability.VOLATILE
+        ),
+        deadline=infinite,
+        lifespan=infinite,
+        liveliness=QosLiveliness.AUTOMATIC,
+        liveliness_lease_duration=infinite,
+        avoid_ros_namespace_conventions=False,
     )
 
 
@@ -447,6 +485,40 @@ FORCE = BatchStream(
 
 #: legdrop/work_loop: M x 2, filtered compression and force from TD to LO.
 WORK_LOOP = TableLayout(name=WORK_LOOP_TOPIC, columns=("compression_m", "force_n"))
+
+
+# --------------------------------------------------------------------------
+# Every legdrop topic with its message type and QoS (recorder, player, bags)
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    name: str  # relative, as in the contract
+    msgtype: str  # ROS 2 type name, e.g. "std_msgs/msg/Float64MultiArray"
+    qos: QosSpec
+
+
+TOPICS = (
+    TopicSpec(ENCODER_SAMPLES_TOPIC, "std_msgs/msg/Float64MultiArray", BATCH_QOS),
+    TopicSpec(FORCE_SAMPLES_TOPIC, "std_msgs/msg/Float64MultiArray", BATCH_QOS),
+    TopicSpec(ENCODER_JOINT_STATE_TOPIC, "sensor_msgs/msg/JointState", DASHBOARD_QOS),
+    TopicSpec(FORCE_WRENCH_TOPIC, "geometry_msgs/msg/WrenchStamped", DASHBOARD_QOS),
+    TopicSpec(CONDITION_TOPIC, "std_msgs/msg/String", CONDITION_QOS),
+    TopicSpec(DROP_TOPIC, "diagnostic_msgs/msg/DiagnosticStatus", RESULT_QOS),
+    TopicSpec(WORK_LOOP_TOPIC, "std_msgs/msg/Float64MultiArray", RESULT_QOS),
+    TopicSpec(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS),
+)
+
+
+def topic_spec(name: str) -> TopicSpec:
+    """The spec of a legdrop topic, by its contract name or any name ending in it
+    (a namespaced name such as ``/bench2/legdrop/drop``)."""
+    bare = name.lstrip("/")
+    for spec in TOPICS:
+        contract_name = spec.name.lstrip("/")
+        if bare == contract_name or bare.endswith("/" + contract_name):
+            return spec
+    raise ContractError(f"{name!r} is not a legdrop topic")
 
 
 # --------------------------------------------------------------------------
