@@ -24,6 +24,8 @@ setup(
     entry_points={
         "console_scripts": [
             "pattern_node = legdrop_sim.pattern_node:main",
+            "sim_node = legdrop_sim.sim_node:main",
+            "legdrop-sim = legdrop_sim.cli:main",
         ],
     },
 )

@@ -1,0 +1,208 @@
+"""legdrop-sim: the paper's leg model and synthetic bags from the command line.
+
+    legdrop-sim drop --height 0.14 --viscous 100 [--coulomb DC] [--json]
+    legdrop-sim calibrate --target-j 0.2 --damper viscous [--height 0.14] [--json]
+    legdrop-sim table [--json]
+    legdrop-sim bag OUT_DIR --setup hydraulic_1214H --mode free --trials 10 [--storage mcap]
+
+A bad argument exits with status 2 and one line that says what is wrong; a
+bag that cannot be written exits with status 1. No tracebacks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any, NoReturn
+
+from legdrop_sim.calibration import DAMPER_KINDS, REFERENCE_HEIGHT_M, CalibrationError, calibrate
+from legdrop_sim.config import SimConfigError, config_from_parameters, load_parameter_file
+from legdrop_sim.drop import Damper, DropError, simulate_drop
+from legdrop_sim.leg import Leg, LegError
+from legdrop_sim.study import format_table, study_table
+
+PROG = "legdrop-sim"
+
+
+class UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
+
+
+def _whole(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+
+
+def _parser() -> _Parser:
+    parser = _Parser(prog=PROG, description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
+    sub.required = True
+
+    drop = sub.add_parser("drop", help="one drop of the paper's model")
+    drop.add_argument("--height", type=_number, required=True, help="foot clearance (m)")
+    drop.add_argument("--viscous", type=_number, default=0.0, help="dv (N s/m)")
+    drop.add_argument("--coulomb", type=_number, default=0.0, help="dc (N)")
+    drop.add_argument("--mass", type=_number, help="point mass (kg), default 0.408")
+    drop.add_argument("--json", action="store_true", help="print JSON")
+
+    cal = sub.add_parser("calibrate", help="damper coefficient for a dissipated energy")
+    cal.add_argument("--target-j", type=_number, required=True, help="energy to dissipate (J)")
+    cal.add_argument("--damper", choices=DAMPER_KINDS, required=True)
+    cal.add_argument("--height", type=_number, default=REFERENCE_HEIGHT_M, help="(m), default h0")
+    cal.add_argument("--json", action="store_true")
+
+    table = sub.add_parser("table", help="the study table: viscous against Coulomb damping")
+    table.add_argument("--json", action="store_true")
+
+    bag = sub.add_parser("bag", help="write a rosbag2 bag of simulated drops")
+    bag.add_argument("out_dir", help="folder of the new bag (must not exist)")
+    bag.add_argument("--setup", required=True, help="named setup, e.g. spring_only")
+    bag.add_argument("--mode", choices=("free", "slow"), required=True)
+    bag.add_argument("--trials", type=_whole, required=True)
+    bag.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    bag.add_argument("--height", type=_number, default=0.14, help="foot clearance (m), free drops")
+    bag.add_argument("--mass", type=_number, help="drop mass (kg)")
+    bag.add_argument("--seed", type=_whole, default=0)
+    bag.add_argument("--params-file", help="take the sim_node section of this parameter file")
+    bag.add_argument("--start", type=_number, help="stamp of the first sample (s), default now")
+    bag.add_argument("--truth", help="also write the drops' truth to this JSON file")
+    return parser
+
+
+def _drop(args: argparse.Namespace) -> int:
+    leg = Leg() if args.mass is None else Leg(mass_kg=args.mass)
+    result = simulate_drop(args.height, Damper(args.viscous, args.coulomb), leg)
+    if args.json:
+        print(json.dumps(result.to_dict()))
+        return 0
+
+    def ms(value: float | None) -> str:
+        return "-" if value is None else f"{value * 1e3:.2f} ms"
+
+    print(f"drop from {args.height:g} m, dv = {args.viscous:g} N s/m, dc = {args.coulomb:g} N")
+    print(f"  E_T               {result.e_total_j * 1e3:10.4f} mJ")
+    print(f"  E_D (balance)     {result.e_dissipated_j * 1e3:10.4f} mJ")
+    print(f"  E_D (damper)      {result.e_damper_j * 1e3:10.4f} mJ")
+    print(f"  lifted off        {'yes' if result.lifted_off else 'no (the leg comes to rest)'}")
+    print(
+        f"  touch-down        {ms(result.t_touch_down_s)} at {result.touch_down_speed_mps:.4f} m/s"
+    )
+    print(f"  mid-stance        {ms(result.t_mid_stance_s)}")
+    lo = result.lift_off_speed_mps
+    print(f"  lift-off          {ms(result.t_lift_off_s)}" + (f" at {lo:.4f} m/s" if lo else ""))
+    print(f"  max compression   {result.max_compression_m * 1e3:10.3f} mm")
+    print(f"  peak leg force    {result.peak_force_n:10.3f} N at {ms(result.t_peak_force_s)}")
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    cal = calibrate(args.target_j, args.damper, args.height)
+    if args.json:
+        print(json.dumps(cal.to_dict()))
+    else:
+        print(
+            f"{args.damper} damper: {cal.coefficient:.6g} {cal.unit} dissipates"
+            f" {cal.e_dissipated_j * 1e3:.4f} mJ in a drop from {args.height:g} m"
+        )
+    return 0
+
+
+def _table(args: argparse.Namespace) -> int:
+    rows = study_table()
+    if args.json:
+        print(json.dumps({"rows": [r.to_dict() for r in rows]}, indent=1))
+    else:
+        print(format_table(rows))
+    return 0
+
+
+def _bag(args: argparse.Namespace) -> int:
+    from legdrop_sim.bag import BagError, write_bag
+    from legdrop_sim.campaign import simulate_campaign
+
+    params: dict[str, Any] = {}
+    if args.params_file:
+        params = load_parameter_file(args.params_file)
+    for key in ("setup", "mode", "trials", "height_m", "seed", "mass_kg"):
+        params.pop(key, None)  # the command line's campaign, the file's bench
+    config = config_from_parameters(params)
+    config.setup(args.setup)  # an unknown setup fails before any work
+    if os.path.exists(args.out_dir):
+        print(f"{PROG}: {args.out_dir} exists already; a bag is written to a new folder",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    started = time.monotonic()
+    print(f"{PROG}: simulating {args.trials} {args.mode} drops of {args.setup} ...", flush=True)
+    campaign = simulate_campaign(
+        args.setup,
+        args.mode,
+        args.trials,
+        args.height,
+        mass_kg=args.mass,
+        seed=args.seed,
+        config=config,
+    )
+    t0 = time.time() if args.start is None else args.start
+    try:
+        summary = write_bag(campaign, args.out_dir, args.storage, t0=t0)
+    except BagError as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 1
+    if args.truth:
+        try:
+            with open(args.truth, "w") as f:
+                json.dump([d.to_dict() for d in campaign.drops], f, indent=1)
+        except OSError as exc:
+            print(f"{PROG}: cannot write {args.truth}: {exc.strerror}", file=sys.stderr)
+            return 1
+    total = sum(summary.messages.values())
+    print(
+        f"{PROG}: wrote {summary.path} ({summary.storage}): {total} messages,"
+        f" {campaign.duration_s:.2f} s of data, in {time.monotonic() - started:.1f} s"
+    )
+    for topic, count in summary.messages.items():
+        print(f"  {topic}: {count}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from legdrop_sim.campaign import CampaignError
+
+    try:
+        args = _parser().parse_args(argv)
+        command = {"drop": _drop, "calibrate": _calibrate, "table": _table, "bag": _bag}
+        return command[args.command](args)
+    except UsageError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except (DropError, CalibrationError, LegError, CampaignError, SimConfigError) as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
