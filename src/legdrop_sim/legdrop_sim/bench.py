@@ -54,7 +54,7 @@ Y_HIP, V_HIP, Y_FOOT, V_FOOT, W_COULOMB, W_VISCOUS, W_PAD, W_STOP, W_LOOP = rang
 _N_STATES = 9
 
 #: A foot on the pad whose oscillation energy is below this has come to rest (J).
-REST_J = 1e-10
+REST_J = 1e-12
 #: Longest free fall followed, release to rest (s).
 MAX_FALL_S = 20.0
 #: Most phases in one fall (a guard against chatter).

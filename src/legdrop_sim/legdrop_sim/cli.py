@@ -147,6 +147,7 @@ def _bag(args: argparse.Namespace) -> int:
         params = load_parameter_file(args.params_file)
     for key in ("setup", "mode", "trials", "height_m", "seed", "mass_kg"):
         params.pop(key, None)  # the command line's campaign, the file's bench
+    dashboard_rate_hz = float(params.get("dashboard_rate_hz", 100.0))
     config = config_from_parameters(params)
     config.setup(args.setup)  # an unknown setup fails before any work
     if os.path.exists(args.out_dir):
@@ -166,7 +167,9 @@ def _bag(args: argparse.Namespace) -> int:
     )
     t0 = time.time() if args.start is None else args.start
     try:
-        summary = write_bag(campaign, args.out_dir, args.storage, t0=t0)
+        summary = write_bag(
+            campaign, args.out_dir, args.storage, t0=t0, dashboard_rate_hz=dashboard_rate_hz
+        )
     except BagError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 1

@@ -143,7 +143,13 @@ PARAMETERS: tuple[Parameter, ...] = (
     ),
 )
 DEFAULTS: dict[str, Any] = {p.name: p.default for p in PARAMETERS}
-_KNOWN = set(DEFAULTS)
+#: Parameters of sim_node alone (publication, not the simulated bench).
+NODE_DEFAULTS: dict[str, Any] = {
+    "speed": 1.0,
+    "wait_for_subscribers": 0,
+    "dashboard_rate_hz": 100.0,
+}
+_KNOWN = set(DEFAULTS) | set(NODE_DEFAULTS)
 
 
 @dataclass(frozen=True)
@@ -207,7 +213,7 @@ def merged(values: dict[str, Any] | None = None) -> dict[str, Any]:
     if unknown:
         raise SimConfigError(f"unknown simulator parameter(s): {', '.join(unknown)}")
     out = dict(DEFAULTS)
-    out.update(flat)
+    out.update({k: v for k, v in flat.items() if k not in NODE_DEFAULTS})
     return out
 
 

@@ -151,6 +151,7 @@ class DropResult:
     t_peak_force_s: float
     touch_down_speed_mps: float
     lift_off_speed_mps: float | None
+    settled_length_m: float | None = None  # leg length where it came to rest (no lift-off)
     cycles: int = 1
     trajectory: Trajectory | None = field(default=None, repr=False, compare=False)
 
@@ -170,6 +171,7 @@ class DropResult:
             "touch_down_speed_mps": self.touch_down_speed_mps,
             "lift_off_speed_mps": self.lift_off_speed_mps,
             "t_rest_s": self.t_rest_s,
+            "settled_length_m": self.settled_length_m,
             "height_m": self.height_m,
         }
 
@@ -451,6 +453,7 @@ def simulate_drop(
         t_peak_force_s=t_peak,
         touch_down_speed_mps=-v_td,
         lift_off_speed_mps=state[1] if lifted_off else None,
+        settled_length_m=None if lifted_off else state[0],
         cycles=cycles,
         trajectory=trajectory,
     )

@@ -119,9 +119,10 @@ class EncoderSampler:
 
     def __init__(self, model: EncoderModel, rng: np.random.Generator) -> None:
         self.model = model
-        self.rng = rng
         rate = model.internal_rate_hz
         self.phase_s = float(rng.uniform(0.0, 1.0 / rate)) if rate > 0 else 0.0
+        # one stream each, so that reading in pieces draws the same numbers
+        self._noise_rng, self._parity_rng = rng.spawn(2)
         self._word: int | None = None  # last good 12-bit word read
         self._count = 0  # the reader's unwrapped count at that word
         # last internal sample: (k, chip output without noise, with noise, too fast)
@@ -146,7 +147,7 @@ class EncoderSampler:
             value = position(t_read) + self._noise(n)
         bad = np.zeros(n, dtype=bool)
         if model.parity_error_rate > 0.0:
-            bad = self.rng.random(n) < model.parity_error_rate
+            bad = self._parity_rng.random(n) < model.parity_error_rate
             flags[bad] |= int(EncoderFlag.PARITY_ERROR)
         if model.quantise:
             counts = np.floor(value / as5311.METRES_PER_COUNT).astype(np.int64)
@@ -160,7 +161,7 @@ class EncoderSampler:
     def _noise(self, n: int) -> np.ndarray:
         if self.model.noise_m == 0.0:
             return np.zeros(n)
-        return self.rng.normal(0.0, self.model.noise_m, n)
+        return self._noise_rng.normal(0.0, self.model.noise_m, n)
 
     def _internal(
         self, position: Callable[[np.ndarray], np.ndarray], k: np.ndarray, rate: float

@@ -61,7 +61,7 @@ from legdrop_daq.contract import (
 from legdrop_daq.node_main import run_node
 from legdrop_daq.params import declare_float, declare_int
 from legdrop_sim.campaign import CampaignBuilder, CampaignError, status_function
-from legdrop_sim.config import PARAMETERS, config_from_parameters
+from legdrop_sim.config import NODE_DEFAULTS, PARAMETERS, config_from_parameters
 from legdrop_sim.messages import rclpy_condition, rclpy_messages, rclpy_time
 from legdrop_sim.publication import Batcher
 
@@ -80,14 +80,17 @@ class SimNode(Node):
             else:
                 values[p.name] = declare_float(self, p.name, p.default, p.description)
         self.speed = declare_float(
-            self, "speed", 1.0, "1 = real time; > 1 faster, publishing /clock", positive=True
-        )
+            self, "speed", NODE_DEFAULTS["speed"], "1 = real time; > 1 faster, publishing /clock",
+            positive=True,
+        )  # fmt: skip
         self.wait_for_subscribers = declare_int(
-            self, "wait_for_subscribers", 0, "start once this many subscribers listen", minimum=0
-        )
+            self, "wait_for_subscribers", NODE_DEFAULTS["wait_for_subscribers"],
+            "start once this many subscribers listen", minimum=0,
+        )  # fmt: skip
         dashboard_rate_hz = declare_float(
-            self, "dashboard_rate_hz", 100.0, "joint_state and wrench rate; 0 = off", minimum=0.0
-        )
+            self, "dashboard_rate_hz", NODE_DEFAULTS["dashboard_rate_hz"],
+            "joint_state and wrench rate; 0 = off", minimum=0.0,
+        )  # fmt: skip
         config = config_from_parameters(values)
         self.builder = CampaignBuilder(
             values["setup"],
