@@ -18,7 +18,7 @@ def test_every_contract_topic_is_in_the_topic_table():
 
 
 def test_nodes_marked_as_working_are_installed_entry_points():
-    rows = re.findall(r"^\| (legdrop_\w+) \| `(\w+)`.*\| works \|$", README, re.MULTILINE)
+    rows = re.findall(r"^\| (legdrop_\w+) \| `([\w-]+)`.*\| works \|$", README, re.MULTILINE)
     assert rows
     for package, node in rows:
         names = {

@@ -39,7 +39,7 @@ SIM_YAML = Path(__file__).resolve().parents[1] / "config" / "sim.yaml"
 class Receiver:
     """Everything sim_node publishes, with the wall time each batch arrived."""
 
-    def __init__(self, node, clock: bool = False) -> None:
+    def __init__(self, node, clock: bool = False, dashboards: bool = True) -> None:
         self.tables = {ENCODER.name: [], FORCE.name: []}
         self.arrivals: list[float] = []
         self.joint: list[JointState] = []
@@ -54,9 +54,10 @@ class Receiver:
                 lambda msg, s=stream: self._batch(s, msg),
                 rclpy_qos(BATCH_QOS),
             )
-        dash = rclpy_qos(DASHBOARD_QOS)
-        node.create_subscription(JointState, ENCODER_JOINT_STATE_TOPIC, self.joint.append, dash)
-        node.create_subscription(WrenchStamped, FORCE_WRENCH_TOPIC, self.wrench.append, dash)
+        if dashboards:
+            dash = rclpy_qos(DASHBOARD_QOS)
+            node.create_subscription(JointState, ENCODER_JOINT_STATE_TOPIC, self.joint.append, dash)
+            node.create_subscription(WrenchStamped, FORCE_WRENCH_TOPIC, self.wrench.append, dash)
         node.create_subscription(
             String, CONDITION_TOPIC, lambda m: self.conditions.append(m.data),
             rclpy_qos(CONDITION_QOS),
@@ -137,12 +138,13 @@ def test_faster_than_real_time_publishes_clock_and_every_sample(make_node, spin,
     campaign = {"setup": "overdamped", "trials": 1, "seed": 8, "pause_s": 0.5}
     model = model_of(**campaign)
     receiver = make_node("legdrop_sim_fast_receiver")
-    got = Receiver(receiver, clock=True)
+    # batches and /clock only: a Python subscriber must keep up with the speed-up
+    got = Receiver(receiver, clock=True, dashboards=False)
     node = launch(
         "sim_node", "--ros-args", "--params-file", str(SIM_YAML),
         "-p", f"setup:={campaign['setup']}", "-p", f"trials:={campaign['trials']}",
         "-p", f"seed:={campaign['seed']}", "-p", f"pause_s:={campaign['pause_s']}",
-        "-p", "wait_for_subscribers:=1", "-p", "speed:=4.0",
+        "-p", "wait_for_subscribers:=1", "-p", "speed:=3.0",
     )  # fmt: skip
     n_enc, n_frc = len(model.encoder), len(model.force)
     assert spin(
@@ -153,7 +155,7 @@ def test_faster_than_real_time_publishes_clock_and_every_sample(make_node, spin,
     np.testing.assert_array_equal(enc[:, 0], np.arange(n_enc))
     np.testing.assert_array_equal(enc[:, 2], model.encoder[:, 2])
     np.testing.assert_array_equal(got.table("force")[:, 2], model.force[:, 2])
-    # four times faster than real time
+    # three times faster than real time
     span = got.arrivals[-1] - got.arrivals[0]
     assert span < model.duration_s / 2
     # /clock carries the simulated time: it never goes back and keeps up with the stamps

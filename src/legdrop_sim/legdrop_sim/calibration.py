@@ -130,7 +130,7 @@ def calibrate(
             f"calibrate: no {damper} coefficient up to {high:g} {UNITS[damper]}"
             f" dissipates {target_j * 1e3:.1f} mJ"
         )
-    coefficient = float(brentq(excess, low, high, xtol=1e-12, rtol=1e-14, maxiter=200))
+    coefficient = float(brentq(excess, low, high, xtol=1e-10, rtol=1e-11, maxiter=200))
     result = drops.get(coefficient) or simulate_drop(
         height_m, damper_of(damper, coefficient), leg, settings
     )
