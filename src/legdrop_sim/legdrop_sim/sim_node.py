@@ -29,6 +29,7 @@ failed).
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
@@ -142,6 +143,7 @@ class SimNode(Node):
         self._behind_warned = False
         self.status = 0
         self.finished = Future()
+        self._burst = max(2, math.ceil(2.0 * self.speed * _TICK_S / config.batch_period_s))
         self.create_timer(_TICK_S, self._tick)
 
     # -- the campaign, in a background thread
@@ -217,7 +219,11 @@ class SimNode(Node):
             return
         self._take_chunks()
         due = (time.monotonic() - self._wall0) * self.speed
-        while self._frames and self._frames[0].t_end_s <= due + 1e-9:
+        # after a stall (a busy machine) catch up at twice the pace, not in one
+        # burst that would overflow the subscribers' queues of 100 batches
+        budget = self._burst
+        while self._frames and self._frames[0].t_end_s <= due + 1e-9 and budget > 0:
+            budget -= 1
             frame = self._frames.popleft()
             for topic, msg in rclpy_messages(frame, self.builder.setup.name):
                 self._outputs[topic].publish(msg)
