@@ -23,7 +23,7 @@ ROSDEP_KEYS = {
     "serial": "python3-serial",
     "yaml": "python3-yaml",
     "matplotlib": "python3-matplotlib",
-    "rosbags": "python3-rosbags-pip",
+    "rosbags": "python3-rosbags-pip",  # PyPI only: the pip rosdep key (ros/rosdistro#37795)
 }
 ROS_PACKAGES = {
     "rclpy", "rcl_interfaces", "std_msgs", "sensor_msgs", "geometry_msgs",
