@@ -73,6 +73,10 @@ class BagWriter:
             self._open = False
             self._writer.close()
 
+    def set_custom_data(self, key: str, value: str) -> None:
+        """Store a key/value string in the bag's metadata (rosbag2 custom_data)."""
+        self._writer.set_custom_data(key, value)
+
     def _connection(self, topic: str, msgtype: str | None) -> Any:
         connection = self._connections.get(topic)
         if connection is None:

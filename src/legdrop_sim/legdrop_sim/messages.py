@@ -24,20 +24,25 @@ from legdrop_daq.contract import (
     FORCE,
     FORCE_WRENCH_TOPIC,
     SLIDER_JOINT,
+    topic_spec,
 )
 from legdrop_sim.publication import Frame, JointSample, Status, WrenchSample
 
 WRENCH_FRAME = "force_plate"
 STATUS_NAME = "sim_node: simulator"
 
-#: topic -> message type of everything the simulator publishes (not /clock).
+#: topic -> message type of everything the simulator publishes (not /clock),
+#: as the contract gives them.
 MSGTYPES = {
-    ENCODER.topic: "std_msgs/msg/Float64MultiArray",
-    FORCE.topic: "std_msgs/msg/Float64MultiArray",
-    ENCODER_JOINT_STATE_TOPIC: "sensor_msgs/msg/JointState",
-    FORCE_WRENCH_TOPIC: "geometry_msgs/msg/WrenchStamped",
-    CONDITION_TOPIC: "std_msgs/msg/String",
-    DIAGNOSTICS_TOPIC: "diagnostic_msgs/msg/DiagnosticArray",
+    topic: topic_spec(topic).msgtype
+    for topic in (
+        ENCODER.topic,
+        FORCE.topic,
+        ENCODER_JOINT_STATE_TOPIC,
+        FORCE_WRENCH_TOPIC,
+        CONDITION_TOPIC,
+        DIAGNOSTICS_TOPIC,
+    )
 }
 
 
