@@ -1,0 +1,303 @@
+"""An emulated AS5311, bit-accurate on its pins and behind the SPI transfer.
+
+The chip follows a motion ``position_m(t)`` (any callable of time in seconds:
+a test motion, later the simulator's hip height) the way the datasheet says
+(:mod:`legdrop_daq.as5311`):
+
+- it samples the strip internally at about 10.4 kHz; a read latches the value
+  of the last internal sample, and the absolute output follows the magnet at
+  most at 2.3 m/s (slew-limited from one internal sample to the next);
+- D11..D0 is the position inside the 2.0 mm pole pair, rounded to the nearest
+  of 4096 counts; the status bits come from ``status`` (OCF = 0 until
+  ``ready_after_s``); COF holds the last good position, as the chip does;
+- CLK low when CSn falls gives the field magnitude instead of the position;
+- every sent bit can be flipped with probability ``bit_error_rate``.
+
+Two ways in, the same chip behind both:
+
+- pins (:meth:`EmulatedChip.set_csn`, :meth:`~EmulatedChip.set_clk`,
+  :meth:`~EmulatedChip.do`), for the GPIO bit-banging backend and for
+  :func:`spi_master_transfer`, a model of an SPI host clocking the pins edge
+  by edge. DO goes high at CSn falling, the first falling CLK edge latches,
+  each later rising edge shifts out the next bit, valid 413 ns after the
+  edge (read earlier, DO still shows the previous bit). Timing violations
+  (CLK edge less than 500 ns after CSn, a clock faster than 1 MHz) are
+  counted in :attr:`EmulatedChip.timing_violations`;
+- :class:`EmulatedSpi`, the transfer interface of the encoder backends
+  (:mod:`legdrop_daq.encoder_backends`) as spidev in a given SPI mode, fast
+  enough for 8 kHz: its frames are what :func:`spi_master_transfer` gives
+  (tested bit for bit), built from :func:`legdrop_daq.as5311.sampled_bits`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from legdrop_daq import as5311
+
+__all__ = ["ChipStatus", "EmulatedChip", "EmulatedSpi", "SineMotion", "spi_master_transfer"]
+
+
+@dataclass(frozen=True)
+class ChipStatus:
+    """The status bits of the word (OCF is overridden to 0 before ready_after_s)."""
+
+    ocf: bool = True
+    cof: bool = False
+    lin: bool = False
+    mag_inc: bool = False
+    mag_dec: bool = False
+
+
+GOOD = ChipStatus()
+
+
+@dataclass(frozen=True)
+class SineMotion:
+    """position_m(t) = offset_m + amplitude_m * sin(2 pi frequency_hz t): a test motion
+    that can cross a process boundary (picklable)."""
+
+    amplitude_m: float = 0.006
+    frequency_hz: float = 0.04
+    offset_m: float = 0.0
+
+    def __call__(self, t: float) -> float:
+        return self.offset_m + self.amplitude_m * math.sin(2.0 * math.pi * self.frequency_hz * t)
+
+    def max_speed_mps(self) -> float:
+        return abs(2.0 * math.pi * self.frequency_hz * self.amplitude_m)
+
+
+class EmulatedChip:
+    """One emulated AS5311 (see the module docstring)."""
+
+    def __init__(
+        self,
+        position_m: Callable[[float], float],
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        status: ChipStatus | Callable[[float], ChipStatus] = GOOD,
+        magnitude: int | Callable[[float], int] = 2000,
+        ready_after_s: float = 0.0,
+        internal_rate_hz: float = as5311.INTERNAL_RATE_HZ,
+        max_speed_mps: float = as5311.MAX_TRACKING_SPEED_MPS,
+        bit_error_rate: float = 0.0,
+        seed: int | None = None,
+    ) -> None:
+        self.position_m = position_m
+        self.clock = clock
+        self._status = status
+        self._magnitude = magnitude
+        self.internal_rate_hz = internal_rate_hz
+        self.max_step_m = max_speed_mps / internal_rate_hz
+        self.bit_error_rate = bit_error_rate
+        self._rng = np.random.default_rng(seed)
+        self.start_s = clock()
+        self.ready_at_s = self.start_s + ready_after_s
+        self._sample_n: int | None = None  # internal sample number of _output_m
+        self._output_m = 0.0
+        self._last_good_counts = 0
+        # pins
+        self._csn = 1
+        self._clk = 1
+        self._csn_fell_at = -math.inf
+        self._clk_at_csn = 1
+        self._last_edge_at = -math.inf
+        self._last_rise_at = -math.inf
+        self._latched: int | None = None
+        self._frame: list[int] = []
+        self._shifted = 0
+        self.timing_violations = 0
+        self.reads = 0
+
+    # -- what the chip measures -------------------------------------------
+
+    def _track(self, t: float) -> float:
+        """The absolute output at time t: the last internal sample, slew-limited."""
+        n = math.floor(t * self.internal_rate_hz)
+        if self._sample_n is None or n - self._sample_n > 1000 or n < self._sample_n:
+            self._sample_n = n
+            self._output_m = self.position_m(n / self.internal_rate_hz)
+            return self._output_m
+        while self._sample_n < n:
+            self._sample_n += 1
+            target = self.position_m(self._sample_n / self.internal_rate_hz)
+            step = min(max(target - self._output_m, -self.max_step_m), self.max_step_m)
+            self._output_m += step
+        return self._output_m
+
+    def status_at(self, t: float) -> ChipStatus:
+        status = self._status(t) if callable(self._status) else self._status
+        if t < self.ready_at_s and status.ocf:
+            status = ChipStatus(False, status.cof, status.lin, status.mag_inc, status.mag_dec)
+        return status
+
+    def counts_at(self, t: float) -> int:
+        """D11..D0 of a position read latched at t (0..4095)."""
+        frac = (self._track(t) % as5311.POLE_PAIR_M) / as5311.METRES_PER_COUNT
+        return round(frac) % as5311.COUNTS_PER_POLE_PAIR
+
+    def word_at(self, t: float, *, magnitude: bool = False) -> int:
+        """The 18-bit word the chip latches at time t."""
+        status = self.status_at(t)
+        if magnitude:
+            m = self._magnitude(t) if callable(self._magnitude) else self._magnitude
+            value = int(m)
+        else:
+            value = self.counts_at(t)
+            if status.cof:
+                value = self._last_good_counts  # "the absolute output maintains the last valid"
+            else:
+                self._last_good_counts = value
+        self.reads += 1
+        return as5311.encode_word(
+            value, ocf=status.ocf, cof=status.cof, lin=status.lin,
+            mag_inc=status.mag_inc, mag_dec=status.mag_dec,
+        )  # fmt: skip
+
+    def _sent_bits(self, word: int) -> list[int]:
+        """The bits DO shows after each shift: D11 .. parity, then low (no daisy chain)."""
+        bits = [(word >> (as5311.WORD_BITS - 1 - i)) & 1 for i in range(as5311.WORD_BITS)]
+        if self.bit_error_rate > 0.0:
+            flips = self._rng.random(len(bits)) < self.bit_error_rate
+            bits = [b ^ int(f) for b, f in zip(bits, flips, strict=True)]
+        return bits
+
+    # -- pins ---------------------------------------------------------------
+
+    def set_csn(self, level: int, t: float | None = None) -> None:
+        t = self.clock() if t is None else t
+        level = int(bool(level))
+        if level == self._csn:
+            return
+        self._csn = level
+        if level == 0:
+            self._csn_fell_at = t
+            self._clk_at_csn = self._clk
+            self._latched = None
+            self._shifted = 0
+        else:
+            self._latched = None
+
+    def set_clk(self, level: int, t: float | None = None) -> None:
+        t = self.clock() if t is None else t
+        level = int(bool(level))
+        if level == self._clk:
+            return
+        if self._csn == 0 and t - self._last_edge_at < 0.5 / as5311.MAX_CLOCK_HZ - 1e-12:
+            self.timing_violations += 1  # clock faster than 1 MHz
+        self._clk = level
+        self._last_edge_at = t
+        if self._csn:
+            return
+        if level == 0 and self._latched is None:
+            if t - self._csn_fell_at < as5311.CSN_TO_CLOCK_S - 1e-12:
+                self.timing_violations += 1
+            self._latched = self.word_at(t, magnitude=self._clk_at_csn == 0)
+            self._frame = self._sent_bits(self._latched)
+        elif level == 1 and self._latched is not None:
+            self._shifted += 1
+            self._last_rise_at = t
+
+    def do(self, t: float | None = None) -> int:
+        """The level on DO at time t (a released, pulled-up line reads 1)."""
+        t = self.clock() if t is None else t
+        if self._csn:
+            return 1
+        shifted = self._shifted
+        if shifted and t - self._last_rise_at < as5311.DATA_VALID_S:
+            shifted -= 1  # the new bit is not valid yet
+        if shifted == 0:
+            return 1  # DO goes high when CSn falls
+        if shifted <= len(self._frame):
+            return self._frame[shifted - 1]
+        return 0
+
+
+def spi_master_transfer(
+    chip: EmulatedChip,
+    mode: int,
+    nbits: int,
+    *,
+    clock_hz: float = as5311.MAX_CLOCK_HZ,
+    t0: float | None = None,
+    drive_csn: bool = True,
+) -> int:
+    """An SPI host clocking ``nbits`` in ``mode`` on the chip's pins, edge by edge.
+
+    The host puts the clock at its idle level (CPOL) half a clock period
+    before it drives CSn low, and the first edge comes half a period after
+    CSn. Returns the sampled bits as an integer, MSB first. With
+    ``drive_csn=False`` the host leaves CSn alone (a GPIO line drives it,
+    SPI_NO_CS): if CSn is already low and the clock was not at CPOL, the
+    chip saw the wrong clock level at CSn falling, as real hardware would.
+    """
+    cpol, cpha = (mode >> 1) & 1, mode & 1
+    half = 0.5 / clock_hz
+    t = chip.clock() if t0 is None else t0
+    chip.set_clk(cpol, t - half)
+    if drive_csn:
+        chip.set_csn(0, t)
+    frame = 0
+    for _ in range(nbits):
+        for leading in (True, False):
+            t += half
+            level = (1 - cpol) if leading else cpol
+            if leading != bool(cpha):
+                frame = (frame << 1) | chip.do(t)
+            chip.set_clk(level, t)
+    if drive_csn:
+        chip.set_csn(1, t + half)
+    return frame
+
+
+class EmulatedSpi:
+    """The emulated chip as a spidev bus in SPI ``mode`` (the transfer interface).
+
+    A position read in a mode whose clock idles high; a magnitude read is a
+    transfer in :func:`~legdrop_daq.as5311.magnitude_mode`.
+    """
+
+    def __init__(self, chip: EmulatedChip, mode: int = 2, nbytes: int = 3) -> None:
+        if as5311.clock_idles_low(mode):
+            raise ValueError(
+                f"SPI mode {mode} idles the clock low: the AS5311 would send its field"
+                " magnitude instead of the position; use mode 2 (or 3)"
+            )
+        self.chip = chip
+        self.mode = mode
+        self.nbytes = nbytes
+        self.device = "emulated AS5311"
+        self._maps = {
+            m: as5311.sampled_bits(m, 8 * nbytes) for m in (mode, as5311.magnitude_mode(mode))
+        }
+
+    def frame_format(self, magnitude: bool = False) -> as5311.FrameFormat:
+        mode = as5311.magnitude_mode(self.mode) if magnitude else self.mode
+        return as5311.frame_format(mode, self.nbytes)
+
+    def read(self, magnitude: bool = False) -> bytes:
+        mode = as5311.magnitude_mode(self.mode) if magnitude else self.mode
+        t = self.chip.clock()
+        bits = self.chip._sent_bits(self.chip.word_at(t, magnitude=magnitude))
+        frame = 0
+        n = len(bits)
+        for seen in self._maps[mode]:
+            bit = 1 if seen == as5311.LEAD else (bits[seen - 1] if seen <= n else 0)
+            frame = (frame << 1) | bit
+        return frame.to_bytes(self.nbytes, "big")
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> EmulatedSpi:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
