@@ -23,6 +23,7 @@ ROSDEP_KEYS = {
     "serial": "python3-serial",
     "yaml": "python3-yaml",
     "matplotlib": "python3-matplotlib",
+    "gpiod": "python3-libgpiod",
 }
 ROS_PACKAGES = {
     "rclpy", "rcl_interfaces", "std_msgs", "sensor_msgs", "geometry_msgs",

@@ -24,6 +24,7 @@ setup(
     entry_points={
         "console_scripts": [
             "condition_node = legdrop_daq.condition_node:main",
+            "encoder_node = legdrop_daq.encoder_node:main",
         ],
     },
 )

@@ -1,0 +1,379 @@
+"""encoder_node: the AS5311 hip-height encoder at 8 kHz.
+
+    ros2 run legdrop_daq encoder_node --ros-args --params-file config/bench.yaml
+
+A sampler process (:mod:`legdrop_daq.encoder_sampler`) reads the chip on
+absolute deadlines; this node drains its ring every batch period, decodes
+and unwraps the reads (:mod:`legdrop_daq.encoder_stream`) and publishes
+
+- legdrop/encoder/samples: every sample, in batches (index, stamp_s,
+  position_m, flags);
+- legdrop/encoder/joint_state: the latest position and a velocity over the
+  last batch, at dashboard_rate_hz (0 = off);
+- /diagnostics, once a second: achieved rate, late fraction, jitter, lost
+  samples, parity errors, status flags, unwrap jumps, magnitude and the
+  magnet's state (OK / WARN / ERROR);
+
+and serves ``~/zero`` (std_srvs/Trigger): the current position becomes 0
+(the zero_offset_m parameter shows the new value).
+
+Stamps: the sampler stamps each read with CLOCK_MONOTONIC; every batch the
+node reads its ROS clock between two monotonic reads and maps monotonic to
+ROS time with an offset that follows those readings slowly and steps when
+the ROS clock jumps (:class:`~legdrop_daq.encoder_stream.ClockMap`).
+
+Ctrl-C stops the sampler, and the node publishes what is left before it
+exits. Missing hardware is one line and exit status 2.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.task import Future
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from legdrop_daq import as5311
+from legdrop_daq.as5311_emulator import SineMotion
+from legdrop_daq.contract import (
+    BATCH_PERIOD_S,
+    BATCH_QOS,
+    DASHBOARD_QOS,
+    DIAGNOSTICS_QOS,
+    DIAGNOSTICS_TOPIC,
+    ENCODER,
+    ENCODER_JOINT_STATE_TOPIC,
+    SLIDER_JOINT,
+    STAMP,
+    VALUE,
+    rclpy_qos,
+)
+from legdrop_daq.encoder_backends import BACKENDS, BackendConfig, EncoderHardwareError
+from legdrop_daq.encoder_sampler import Sampler, SamplerConfig
+from legdrop_daq.encoder_stream import ClockMap, EncoderPipeline
+from legdrop_daq.node_main import run_node
+from legdrop_daq.params import check_float, declare_float, declare_int
+
+_LEVEL = {
+    as5311.MagnetState.OK: DiagnosticStatus.OK,
+    as5311.MagnetState.WARN: DiagnosticStatus.WARN,
+    as5311.MagnetState.ERROR: DiagnosticStatus.ERROR,
+}
+
+
+class EncoderNode(Node):
+    def __init__(self, *, handle_signals: bool = False, **kwargs: Any) -> None:
+        super().__init__("encoder_node", **kwargs)
+        backend = self.declare_parameter("backend", "spidev").value
+        if backend not in BACKENDS:
+            raise ValueError(
+                f"parameter backend must be one of {', '.join(BACKENDS)}, got {backend!r}"
+            )
+        bus = declare_int(self, "bus", 0, "spidev bus: /dev/spidev<bus>.<device>", minimum=0)
+        device = declare_int(self, "device", 0, "spidev chip select", minimum=0)
+        clock_hz = declare_int(self, "clock_hz", 1_000_000, "SPI clock, 1..1000000 Hz", minimum=1)
+        spi_mode = declare_int(self, "spi_mode", 2, "SPI mode: 2 (recommended) or 3")
+        gpio_chip = self.declare_parameter("gpio_chip", "/dev/gpiochip0").value
+        csn_line = declare_int(self, "csn_line", -1, "GPIO line for CSn; -1 = SPI chip select")
+        clk_line = declare_int(self, "clk_line", -1, "gpio backend: CLK line")
+        do_line = declare_int(self, "do_line", -1, "gpio backend: DO line")
+        self.rate_hz = declare_float(
+            self, "rate_hz", ENCODER.rate_hz, "samples per second", positive=True
+        )
+        batch_period_s = declare_float(
+            self, "batch_period_s", BATCH_PERIOD_S, "time span of one batch", positive=True
+        )
+        zero_offset_m = declare_float(self, "zero_offset_m", 0.0, "strip position reported as 0")
+        direction = declare_int(self, "direction", 1, "+1 or -1: sign of the position")
+        if direction not in (1, -1):
+            raise ValueError(f"parameter direction must be 1 or -1, got {direction}")
+        self.joint_name = self.declare_parameter("joint_name", SLIDER_JOINT).value
+        dashboard_rate_hz = declare_float(
+            self, "dashboard_rate_hz", 100.0, "joint_state rate; 0 = off", minimum=0.0
+        )
+        rt_priority = declare_int(self, "rt_priority", 0, "sampler SCHED_FIFO priority; 0 = off")
+        cpu = declare_int(self, "cpu", -1, "pin the sampler to this CPU; -1 = any")
+        spin_s = declare_float(
+            self, "spin_s", 50e-6, "busy-wait before each deadline; >= 1/rate_hz: never sleep",
+            minimum=0.0,
+        )  # fmt: skip
+        max_catch_up_s = declare_float(
+            self, "max_catch_up_s", 0.1, "read missed deadlines up to this far behind", minimum=0.0
+        )
+        magnitude_period_s = declare_float(
+            self, "magnitude_period_s", 1.0, "field magnitude read period; 0 = at start only",
+            minimum=0.0,
+        )  # fmt: skip
+        self.duration_s = declare_float(
+            self, "duration_s", 0.0, "stop after this long; 0 = until Ctrl-C", minimum=0.0
+        )
+        motion = SineMotion(
+            amplitude_m=declare_float(self, "emulated_amplitude_m", 0.006, "emulated motion"),
+            frequency_hz=declare_float(self, "emulated_frequency_hz", 0.04, "emulated motion"),
+            offset_m=declare_float(self, "emulated_offset_m", 0.0, "emulated motion"),
+        )
+        bit_error_rate = declare_float(
+            self, "emulated_bit_error_rate", 0.0, "emulated chip: bit flip probability", minimum=0.0
+        )
+        # The emulated chip's motion runs on this node's clock, so that a test
+        # can compare positions with motion(stamp).
+        offset_s = self.get_clock().now().nanoseconds * 1e-9 - time.monotonic()
+        config = SamplerConfig(
+            backend=BackendConfig(
+                backend=backend, bus=bus, device=device, clock_hz=clock_hz, spi_mode=spi_mode,
+                gpio_chip=gpio_chip, csn_line=csn_line, clk_line=clk_line, do_line=do_line,
+                motion=motion, emulated_time_offset_s=offset_s,
+                emulated_bit_error_rate=bit_error_rate,
+            ),
+            rate_hz=self.rate_hz, spin_s=spin_s, max_catch_up_s=max_catch_up_s,
+            magnitude_period_s=magnitude_period_s, rt_priority=rt_priority, cpu=cpu,
+        )  # fmt: skip
+        self.clock_map = ClockMap()
+        self._read_clock()
+        self.sampler = Sampler(config)
+        info = self.sampler.info
+        for warning in info.warnings:
+            self.get_logger().warning(warning)
+        self.device = info.device
+        self.pipeline = EncoderPipeline(
+            info.position_format,
+            t0_ns=info.t0_ns,
+            period_ns=info.period_ns,
+            zero_offset_m=zero_offset_m,
+            direction=direction,
+        )
+        self._magnitude: int | None = None
+        self._magnitude_seq = 0
+        self._last_table = np.empty((0, 4))
+        self._error = ""
+        self._stop_requested = False
+        self._started = time.monotonic()
+        self._period_start = time.monotonic()
+        self.published = 0
+        self.finished = Future()
+
+        self._batches = self.create_publisher(
+            Float64MultiArray, ENCODER.topic, rclpy_qos(BATCH_QOS)
+        )
+        self._joint_state = self.create_publisher(
+            JointState, ENCODER_JOINT_STATE_TOPIC, rclpy_qos(DASHBOARD_QOS)
+        )
+        self._diagnostics = self.create_publisher(
+            DiagnosticArray, DIAGNOSTICS_TOPIC, rclpy_qos(DIAGNOSTICS_QOS)
+        )
+        self.create_service(Trigger, "~/zero", self._zero)
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.create_timer(batch_period_s, self._drain)
+        if dashboard_rate_hz > 0:
+            self.create_timer(1.0 / dashboard_rate_hz, self._publish_joint_state)
+        self.create_timer(1.0, self._publish_diagnostics)
+        if handle_signals and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, self._on_signal)
+            signal.signal(signal.SIGTERM, self._on_signal)
+        self.get_logger().info(
+            f"sampling {self.device} at {self.rate_hz:g} Hz"
+            f" (frame: {info.position_format.nbits} bits, word shifted by"
+            f" {info.position_format.shift}), sampler pid {info.pid}"
+        )
+
+    # -- signals: stop at the next drain, with the context still valid -----
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self._stop_requested = True
+        # A second Ctrl-C interrupts at once.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    # -- sampling ----------------------------------------------------------
+
+    def _read_clock(self) -> None:
+        before = time.monotonic_ns()
+        ros_ns = self.get_clock().now().nanoseconds
+        after = time.monotonic_ns()
+        step = self.clock_map.update(ros_ns, before, after)
+        if step is not None:
+            self.get_logger().warning(
+                f"the node clock jumped by {step * 1e-9:+.6f} s against the monotonic clock;"
+                " stamps follow it"
+            )
+
+    def _drain(self) -> None:
+        if self.finished.done():
+            return
+        self._read_clock()
+        self._publish_batch(self.sampler.drain())
+        for kind, payload in self.sampler.messages():
+            if kind == "stopped" and payload.get("error"):
+                self._error = payload["error"]
+        if not self.sampler.alive():
+            self._error = self._error or "the sampler process ended unexpectedly"
+            self.get_logger().error(self._error)
+            self.finished.set_result(False)
+        elif self._stop_requested or (
+            self.duration_s > 0 and time.monotonic() - self._started >= self.duration_s
+        ):
+            self.finished.set_result(True)
+
+    def _publish_batch(self, slots: np.ndarray) -> None:
+        if not len(slots):
+            return
+        lost_before = self.pipeline.stats.lost
+        table = self.pipeline.process(slots, self.clock_map)
+        lost = self.pipeline.stats.lost - lost_before
+        if lost:
+            self.get_logger().warning(f"{lost} samples lost before index {int(table[0, 0])}")
+        self._batches.publish(ENCODER.to_rclpy(table))
+        self.published += len(table)
+        self._last_table = table
+
+    # -- dashboard, diagnostics, zero ---------------------------------------
+
+    def _publish_joint_state(self) -> None:
+        table = self._last_table
+        good = table[np.isfinite(table[:, VALUE])]
+        if not len(good):
+            return
+        msg = JointState()
+        msg.header.stamp = Time(nanoseconds=round(good[-1, STAMP] * 1e9)).to_msg()
+        msg.name = [self.joint_name]
+        msg.position = [float(good[-1, VALUE])]
+        span = good[-1, STAMP] - good[0, STAMP]
+        velocity = (good[-1, VALUE] - good[0, VALUE]) / span if span > 0 else 0.0
+        msg.velocity = [float(velocity)]
+        self._joint_state.publish(msg)
+
+    def _publish_diagnostics(self) -> None:
+        seq, _, frame, skipped = self.sampler.magnitude()
+        if seq and seq != self._magnitude_seq:
+            self._magnitude_seq = seq
+            fmt = self.sampler.info.magnitude_format
+            reading = as5311.decode(fmt.word(frame), magnitude=True)
+            ok = fmt.lead_ok(frame) and not reading.flags & as5311.INVALID_FLAGS
+            self._magnitude = reading.magnitude if ok else None
+        now = time.monotonic()
+        elapsed = now - self._period_start
+        self._period_start = now
+        period = self.pipeline.stats.period()
+        stats = self.pipeline.stats
+        late_fraction = period.late / period.samples if period.samples else 0.0
+        status = DiagnosticStatus(name=f"{self.get_name()}: AS5311", hardware_id=self.device)
+        if self._error:
+            status.level, status.message = DiagnosticStatus.ERROR, self._error
+        elif period.samples == 0:
+            status.level, status.message = DiagnosticStatus.ERROR, "no samples"
+        elif period.magnet is not as5311.MagnetState.OK:
+            status.level = _LEVEL[period.magnet]
+            status.message = f"magnet {period.magnet.value}"
+        elif period.lost or period.parity_errors or period.unwrap_jumps or late_fraction > 1e-3:
+            status.level, status.message = DiagnosticStatus.WARN, "samples late, lost or corrupt"
+        else:
+            status.level, status.message = DiagnosticStatus.OK, "sampling"
+        values = {
+            "rate_hz": f"{period.rate_hz:.2f}",
+            "samples_in_period": period.samples,
+            "period_s": f"{elapsed:.3f}",
+            "late_fraction": f"{late_fraction:.6f}",
+            "jitter_p50_us": f"{period.jitter_us[0]:.1f}",
+            "jitter_p99_us": f"{period.jitter_us[1]:.1f}",
+            "jitter_max_us": f"{period.jitter_us[2]:.1f}",
+            "lost": period.lost,
+            "parity_errors": period.parity_errors,
+            "unwrap_jumps": period.unwrap_jumps,
+            "magnet": period.magnet.value,
+            "magnitude": "unknown" if self._magnitude is None else self._magnitude,
+            "magnitude_reads_without_slack": skipped,
+            "samples_total": stats.samples,
+            "late_total": stats.late,
+            "lost_total": stats.lost,
+            "parity_errors_total": stats.parity_errors,
+            "unwrap_jumps_total": stats.unwrap_jumps,
+            "zero_offset_m": f"{self.pipeline.zero_offset_m:.9f}",
+            "direction": self.pipeline.direction,
+        }
+        for name, count in sorted(period.flag_counts.items()):
+            values[f"flag_{name}"] = count
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics.publish(array)
+
+    def _zero(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        zero = self.pipeline.last_strip_m
+        if zero is None:
+            response.success, response.message = False, "no valid reading yet"
+            return response
+        self.set_parameters([Parameter("zero_offset_m", Parameter.Type.DOUBLE, zero)])
+        response.success = True
+        response.message = f"zero set: strip position {zero:.9f} m is now position 0"
+        self.get_logger().info(response.message)
+        return response
+
+    def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        fixed = {"zero_offset_m", "direction"}
+        for p in parameters:
+            if p.name not in fixed:
+                continue
+            try:
+                if p.name == "zero_offset_m":
+                    value = check_float(p.name, p.value)
+                    self.pipeline.zero_offset_m = value
+                else:
+                    if p.value not in (1, -1) or isinstance(p.value, bool):
+                        raise ValueError(f"parameter direction must be 1 or -1, got {p.value!r}")
+                    self.pipeline.direction = int(p.value)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    # -- end -----------------------------------------------------------------
+
+    def finish(self) -> int:
+        """Stop the sampler, publish the rest, say what was published; exit status."""
+        result = self.sampler.stop()
+        self._read_clock()
+        self._publish_batch(self.sampler.drain())
+        self._batches.wait_for_all_acked(Duration(seconds=2.0))
+        error = self._error or result.get("error", "")
+        stats = self.pipeline.stats
+        self.get_logger().info(
+            f"stopped: published {self.published} samples"
+            f" (index 0..{self.pipeline.next_index - 1}),"
+            f" late {stats.late}, lost {stats.lost}, parity errors {stats.parity_errors},"
+            f" unwrap jumps {stats.unwrap_jumps}"
+        )
+        self.sampler.close()
+        if error:
+            self.get_logger().error(error)
+            return 1
+        return 0
+
+    def destroy_node(self) -> None:
+        sampler = getattr(self, "sampler", None)
+        if sampler is not None:
+            sampler.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(
+        lambda: EncoderNode(handle_signals=True),
+        args,
+        prog="encoder_node",
+        startup_errors=(ValueError, EncoderHardwareError),
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())
