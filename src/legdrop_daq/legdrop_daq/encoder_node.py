@@ -111,7 +111,7 @@ class EncoderNode(Node):
             minimum=0.0,
         )  # fmt: skip
         max_catch_up_s = declare_float(
-            self, "max_catch_up_s", 0.1, "read missed deadlines up to this far behind", minimum=0.0
+            self, "max_catch_up_s", 1.0, "read missed deadlines up to this far behind", minimum=0.0
         )
         magnitude_period_s = declare_float(
             self, "magnitude_period_s", 1.0, "field magnitude read period; 0 = at start only",
@@ -128,9 +128,15 @@ class EncoderNode(Node):
         bit_error_rate = declare_float(
             self, "emulated_bit_error_rate", 0.0, "emulated chip: bit flip probability", minimum=0.0
         )
-        # The emulated chip's motion runs on this node's clock, so that a test
-        # can compare positions with motion(stamp).
-        offset_s = self.get_clock().now().nanoseconds * 1e-9 - time.monotonic()
+        self.wait_for_subscribers = declare_int(
+            self, "wait_for_subscribers", 0,
+            "publish once this many subscribers listen (the ring holds 8 s meanwhile)", minimum=0,
+        )  # fmt: skip
+        self.clock_map = ClockMap()
+        self.clock_map.start([self._clock_reading() for _ in range(7)])
+        # The emulated chip's motion runs on the node's clock as the stamps map it,
+        # so that a test can compare positions with motion(stamp).
+        offset_s = self.clock_map.offset_ns * 1e-9
         config = SamplerConfig(
             backend=BackendConfig(
                 backend=backend, bus=bus, device=device, clock_hz=clock_hz, spi_mode=spi_mode,
@@ -141,8 +147,7 @@ class EncoderNode(Node):
             rate_hz=self.rate_hz, spin_s=spin_s, max_catch_up_s=max_catch_up_s,
             magnitude_period_s=magnitude_period_s, rt_priority=rt_priority, cpu=cpu,
         )  # fmt: skip
-        self.clock_map = ClockMap()
-        self._read_clock()
+        self._batch_size = max(1, round(self.rate_hz * batch_period_s))
         self.sampler = Sampler(config)
         info = self.sampler.info
         for warning in info.warnings:
@@ -198,11 +203,13 @@ class EncoderNode(Node):
 
     # -- sampling ----------------------------------------------------------
 
-    def _read_clock(self) -> None:
+    def _clock_reading(self) -> tuple[int, int, int]:
         before = time.monotonic_ns()
         ros_ns = self.get_clock().now().nanoseconds
-        after = time.monotonic_ns()
-        step = self.clock_map.update(ros_ns, before, after)
+        return ros_ns, before, time.monotonic_ns()
+
+    def _read_clock(self) -> None:
+        step = self.clock_map.update(*self._clock_reading())
         if step is not None:
             self.get_logger().warning(
                 f"the node clock jumped by {step * 1e-9:+.6f} s against the monotonic clock;"
@@ -213,7 +220,14 @@ class EncoderNode(Node):
         if self.finished.done():
             return
         self._read_clock()
+        if self.wait_for_subscribers:
+            if self._batches.get_subscription_count() < self.wait_for_subscribers:
+                return self._check_sampler()
+            self.wait_for_subscribers = 0
         self._publish_batch(self.sampler.drain())
+        self._check_sampler()
+
+    def _check_sampler(self) -> None:
         for kind, payload in self.sampler.messages():
             if kind == "stopped" and payload.get("error"):
                 self._error = payload["error"]
@@ -229,14 +243,17 @@ class EncoderNode(Node):
     def _publish_batch(self, slots: np.ndarray) -> None:
         if not len(slots):
             return
-        lost_before = self.pipeline.stats.lost
-        table = self.pipeline.process(slots, self.clock_map)
-        lost = self.pipeline.stats.lost - lost_before
-        if lost:
-            self.get_logger().warning(f"{lost} samples lost before index {int(table[0, 0])}")
-        self._batches.publish(ENCODER.to_rclpy(table))
-        self.published += len(table)
-        self._last_table = table
+        # After a stall (or while waiting for subscribers) the ring holds more
+        # than one batch period: publish it in batches of the usual size.
+        for start in range(0, len(slots), self._batch_size):
+            lost_before = self.pipeline.stats.lost
+            table = self.pipeline.process(slots[start : start + self._batch_size], self.clock_map)
+            lost = self.pipeline.stats.lost - lost_before
+            if lost:
+                self.get_logger().warning(f"{lost} samples lost before index {int(table[0, 0])}")
+            self._batches.publish(ENCODER.to_rclpy(table))
+            self.published += len(table)
+            self._last_table = table
 
     # -- dashboard, diagnostics, zero ---------------------------------------
 

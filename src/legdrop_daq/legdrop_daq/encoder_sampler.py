@@ -69,7 +69,7 @@ class SamplerConfig:
     backend: BackendConfig = field(default_factory=BackendConfig)
     rate_hz: float = 8000.0
     spin_s: float = 40e-6
-    max_catch_up_s: float = 0.1
+    max_catch_up_s: float = 1.0
     magnitude_period_s: float = 1.0
     rt_priority: int = 0  # SCHED_FIFO priority; 0 = normal scheduling
     cpu: int = -1  # pin to this CPU; -1 = any

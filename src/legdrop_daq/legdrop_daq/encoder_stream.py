@@ -56,6 +56,12 @@ class ClockMap:
         self._last_mono: int | None = None
         self.steps = 0
 
+    def start(self, readings: list[tuple[int, int, int]]) -> None:
+        """Set the offset from the reading with the narrowest bracket of several."""
+        ros_ns, before, after = min(readings, key=lambda r: r[2] - r[1])
+        self.offset_ns = None
+        self.update(ros_ns, before, after)
+
     def update(self, ros_ns: int, mono_before_ns: int, mono_after_ns: int) -> int | None:
         """Account for one reading; the step in ns if the offset jumped, else None."""
         if mono_after_ns - mono_before_ns > self.max_bracket_ns and self.offset_ns is not None:
