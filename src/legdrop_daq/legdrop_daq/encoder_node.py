@@ -272,6 +272,8 @@ class EncoderNode(Node):
         self._joint_state.publish(msg)
 
     def _publish_diagnostics(self) -> None:
+        if self.finished.done():
+            return
         seq, _, frame, skipped = self.sampler.magnitude()
         if seq and seq != self._magnitude_seq:
             self._magnitude_seq = seq
@@ -358,6 +360,8 @@ class EncoderNode(Node):
 
     def finish(self) -> int:
         """Stop the sampler, publish the rest, say what was published; exit status."""
+        if not self.finished.done():
+            self.finished.set_result(True)  # the timers stand still from here
         result = self.sampler.stop()
         self._read_clock()
         self._publish_batch(self.sampler.drain())
