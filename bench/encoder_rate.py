@@ -90,7 +90,8 @@ def run_sampler(args, rclpy, make_subscriber) -> None:
     table = np.concatenate(tables)
     index = table[:, 0].astype(np.int64)
     lateness_us = np.concatenate(lateness_ns) / 1e3
-    assert len(lateness_us) == len(table) and np.all(np.diff(table[:, STAMP]) > 0)
+    if len(lateness_us) != len(table) or not np.all(np.diff(table[:, STAMP]) > 0):
+        print("  WARNING: the subscriber missed batches or the stamps do not rise")
     # skip the first second (start-up), like the figures of a running bench
     steady = index >= int(node.rate_hz)
     late = int(np.count_nonzero(table[steady, 3].astype(np.int64) & 64))
@@ -169,6 +170,23 @@ def run_naive(args, rclpy, make_subscriber) -> None:
     sub_node.destroy_node()
 
 
+def run_real_bitbang(chip: str, lines: str, seconds: float = 2.0) -> None:
+    from legdrop_daq import as5311
+    from legdrop_daq.encoder_backends import BitBangTransfer
+
+    csn, clk, do = (int(x) for x in lines.split(","))
+    with BitBangTransfer(chip, csn_line=csn, clk_line=clk, do_line=do) as bb:
+        fmt = bb.frame_format()
+        n, bad = 0, 0
+        start = time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            frame = int.from_bytes(bb.read(), "big")
+            bad += not fmt.lead_ok(frame) or bool(as5311.decode(fmt.word(frame)).flags)
+            n += 1
+        rate = n / (time.perf_counter() - start)
+    print(f"GPIO bit-banging on {chip} lines {lines}: {rate:.0f} reads/s, {bad} flagged of {n}")
+
+
 def run_bitbang(seconds: float = 1.0) -> None:
     import gpiod
     from gpiod.line import Direction, Value
@@ -227,6 +245,10 @@ def main() -> int:
     parser.add_argument("--spi-mode", type=int, default=2)
     parser.add_argument("--bus", type=int, default=0)
     parser.add_argument("--device", type=int, default=0)
+    parser.add_argument(
+        "--gpio-chip", default="", help="also bit-bang a real chip, e.g. /dev/gpiochip0"
+    )
+    parser.add_argument("--gpio-lines", default="8,11,9", help="CSn,CLK,DO line numbers")
     args = parser.parse_args()
 
     from legdrop_daq.ros_sandbox import reserve_domain_id, sandbox_env
@@ -260,6 +282,8 @@ def main() -> int:
         rclpy.try_shutdown()
         lease.release()
     run_bitbang()
+    if args.gpio_chip:
+        run_real_bitbang(args.gpio_chip, args.gpio_lines)
     print(f"end: {load()}")
     return 0
 

@@ -177,3 +177,18 @@ def test_pipeline_counts_index_gaps_as_lost_and_zero_here_makes_position_zero():
     assert pipeline.zero_here() == pytest.approx(61 * as5311.METRES_PER_COUNT)
     table = pipeline.process(slots_of([8], [61]), clock)
     assert table[0, VALUE] == pytest.approx(0.0)
+
+
+def test_stamps_keep_rising_when_the_clock_offset_moves_back_between_batches():
+    clock = ClockMap(gain=1.0, max_slew=1.0)
+    clock.update(1_700_000_000_000_000_000, 0, 0)
+    pipeline = EncoderPipeline(as5311.frame_format(2), t0_ns=0, period_ns=125_000)
+    # caught-up reads 5 us apart, then the offset moves back (by 10 us: the slew limit)
+    first = slots_of([0, 1], [10, 10], t0_ns=0, period_ns=5_000)
+    a = pipeline.process(first, clock)
+    clock.update(1_700_000_000_000_000_000 - 20_000, 10_000, 10_000)
+    assert clock.offset_ns == 1_700_000_000_000_000_000 - 10_000
+    b = pipeline.process(slots_of([2, 3], [10, 10], t0_ns=0, period_ns=5_000), clock)
+    stamps = np.concatenate([a[:, STAMP], b[:, STAMP]])
+    assert np.all(np.diff(stamps) > 0)
+    assert b[0, STAMP] == pytest.approx(a[-1, STAMP] + 1e-6, abs=3e-7)

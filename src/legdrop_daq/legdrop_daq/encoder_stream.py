@@ -26,6 +26,9 @@ from legdrop_daq.contract import FLAGS, INDEX, STAMP, VALUE, EncoderFlag
 
 __all__ = ["ClockMap", "EncoderPipeline", "EncoderStats", "PeriodFigures"]
 
+#: The least step between two stamps (float64 resolves 0.24 us at 1.8e9 s).
+_MIN_STAMP_STEP_S = 1e-6
+
 
 class ClockMap:
     """CLOCK_MONOTONIC nanoseconds -> seconds on the node's ROS clock.
@@ -73,7 +76,7 @@ class ClockMap:
             self._last_mono = mono
             return None
         error = measured - self.offset_ns
-        elapsed = max(0, mono - (self._last_mono or mono))
+        elapsed = max(0, mono - self._last_mono) if self._last_mono is not None else 0
         self._last_mono = mono
         if abs(error) > self.step_ns:
             self.offset_ns = measured
@@ -207,6 +210,7 @@ class EncoderPipeline:
         self.stats = EncoderStats()
         self.next_index = 0
         self.last_strip_m: float | None = None
+        self.last_stamp_s = -math.inf
 
     def process(self, slots: np.ndarray, clock: ClockMap) -> np.ndarray:
         """The N x 4 table (index, stamp_s, position_m, flags) of ``slots``."""
@@ -227,7 +231,7 @@ class EncoderPipeline:
         if valid.any():
             self.last_strip_m = float(strip_m[np.flatnonzero(valid)[-1]])
         table[:, INDEX] = index
-        table[:, STAMP] = clock.to_node_s(t_ns)
+        table[:, STAMP] = self._increasing(clock.to_node_s(t_ns))
         table[:, VALUE] = self.direction * (strip_m - self.zero_offset_m)
         table[:, FLAGS] = flags
         expected = np.concatenate(([self.next_index], index[:-1] + 1))
@@ -236,6 +240,22 @@ class EncoderPipeline:
         deadlines = self.t0_ns + np.round(index * self.period_ns).astype(np.int64)
         self.stats.add(table[:, STAMP], flags, t_ns - deadlines, lost, int(jump.sum()))
         return table
+
+    def _increasing(self, stamps: np.ndarray) -> np.ndarray:
+        """Stamps that rise from sample to sample.
+
+        Reads caught up after a stall can be a few microseconds apart, and a
+        correction of the clock offset between two batches (at most 500 ppm
+        of 10 ms, 5 us) could then put a stamp at or before the previous one.
+        Such a stamp is moved to 1 us after the previous one.
+        """
+        prev = np.concatenate(([self.last_stamp_s], stamps))
+        if not np.all(np.diff(prev) > 0):
+            step = np.arange(len(prev)) * _MIN_STAMP_STEP_S
+            prev = np.maximum.accumulate(prev - step) + step
+            stamps = prev[1:]
+        self.last_stamp_s = float(stamps[-1])
+        return stamps
 
     def zero_here(self) -> float | None:
         """Make the latest valid position the zero; the new zero_offset_m (None: no read yet)."""
