@@ -10,12 +10,13 @@ Per deadline k the loop sleeps (clock_nanosleep, TIMER_ABSTIME, timer slack
 1 ns) until ``spin_s`` before it, spins the rest, reads the chip and stores
 one slot: index k, read time (CLOCK_MONOTONIC just before the transfer, in
 ns), the raw frame, and LATE when the read started more than half a period
-after its deadline. A loop that fell behind reads the missed deadlines at
-once, each late-flagged with its own read time, so nothing is lost; only
-when it is more than ``max_catch_up_s`` behind does it skip to the present,
-and the skipped indices are a visible gap. The ring holds
-``ring_s`` of samples; if the node does not drain it for longer, the oldest
-are overwritten and the node sees the gap.
+after its deadline or itself took longer than that (the process was
+preempted during the read, so its time is uncertain). A loop that fell
+behind reads the missed deadlines at once, each late-flagged with its own
+read time, so nothing is lost; only when it is more than ``max_catch_up_s``
+behind does it skip to the present, and the skipped indices are a visible
+gap. The ring holds ``ring_s`` of samples; if the node does not drain it for
+longer, the oldest are overwritten and the node sees the gap.
 
 The sampler publishes the ring's head under a lock that it only ever tries
 (never waits for), which gives the memory ordering a weakly ordered CPU
@@ -244,7 +245,9 @@ def _run(config: SamplerConfig, backend: Any, shm: Any, lock: Any, conn: Any) ->
         except OSError as exc:
             error = f"{backend.device}: read failed after {k} samples: {exc}"
             break
-        flags = _LATE if t - deadline > late_ns else 0
+        # Late: started more than half a period after the deadline, or took
+        # that long (preempted during the read: its time is uncertain).
+        flags = _LATE if t - deadline > late_ns or mono() - t > late_ns else 0
         pack_slot(buf, _HEADER_SIZE + (k % slots) * 24, k, t, frame, flags)
         k += 1
         head = k
