@@ -158,9 +158,11 @@ def test_zero_service_makes_the_current_position_zero_and_bench_file_names_match
     assert future.result().success, future.result().message
     zero = node.get_parameter("zero_offset_m").value
     assert zero == pytest.approx(before, abs=0.0005)  # the motion moves slowly
-    listener.tables.clear()
-    assert spin([node, client_node], lambda: listener.count() > 800, 10.0)
-    assert abs(listener.table()[:, VALUE]).max() < 0.0002  # near 0 now, at 1.5 mm/s max
+    first_after = node.pipeline.next_index  # batches before it may still be on the way
+    assert spin([node, client_node], lambda: listener.table()[-1, INDEX] > first_after + 800, 10.0)
+    table = listener.table()
+    after = table[table[:, INDEX] >= first_after]
+    assert abs(after[:, VALUE]).max() < 0.0002  # near 0 now, at 1.5 mm/s at most
 
 
 def test_a_parameter_change_of_direction_is_checked():

@@ -62,10 +62,13 @@ from legdrop_daq.contract import (
     rclpy_qos,
 )
 from legdrop_daq.encoder_backends import BACKENDS, BackendConfig, EncoderHardwareError
-from legdrop_daq.encoder_sampler import Sampler, SamplerConfig
+from legdrop_daq.encoder_sampler import SLOT_DTYPE, Sampler, SamplerConfig
 from legdrop_daq.encoder_stream import ClockMap, EncoderPipeline
 from legdrop_daq.node_main import run_node
 from legdrop_daq.params import check_float, declare_float, declare_int
+
+#: Batches one drain publishes at most; a backlog goes out over several drains.
+_MAX_BATCHES_PER_DRAIN = 10
 
 _LEVEL = {
     as5311.MagnetState.OK: DiagnosticStatus.OK,
@@ -163,6 +166,7 @@ class EncoderNode(Node):
         self._magnitude: int | None = None
         self._magnitude_seq = 0
         self._last_table = np.empty((0, 4))
+        self._backlog = np.empty(0, dtype=SLOT_DTYPE)
         self._error = ""
         self._stop_requested = False
         self._started = time.monotonic()
@@ -240,20 +244,32 @@ class EncoderNode(Node):
         ):
             self.finished.set_result(True)
 
-    def _publish_batch(self, slots: np.ndarray) -> None:
-        if not len(slots):
-            return
-        # After a stall (or while waiting for subscribers) the ring holds more
-        # than one batch period: publish it in batches of the usual size.
-        for start in range(0, len(slots), self._batch_size):
+    def _publish_batch(self, slots: np.ndarray, max_batches: int = _MAX_BATCHES_PER_DRAIN) -> bool:
+        """Publish drained slots in batches of the usual size; True when none are left.
+
+        After a stall (or while waiting for subscribers) the ring holds more
+        than one batch period. At most ``max_batches`` go out per call, the
+        rest waits for the next drain: a reliable keep-last(100) publisher
+        would drop unacknowledged batches from a larger burst.
+        """
+        if len(slots):
+            self._backlog = np.concatenate((self._backlog, slots)) if len(self._backlog) else slots
+        for _ in range(max_batches):
+            if not len(self._backlog):
+                return True
+            chunk, self._backlog = (
+                self._backlog[: self._batch_size],
+                self._backlog[self._batch_size :],
+            )
             lost_before = self.pipeline.stats.lost
-            table = self.pipeline.process(slots[start : start + self._batch_size], self.clock_map)
+            table = self.pipeline.process(chunk, self.clock_map)
             lost = self.pipeline.stats.lost - lost_before
             if lost:
                 self.get_logger().warning(f"{lost} samples lost before index {int(table[0, 0])}")
             self._batches.publish(ENCODER.to_rclpy(table))
             self.published += len(table)
             self._last_table = table
+        return not len(self._backlog)
 
     # -- dashboard, diagnostics, zero ---------------------------------------
 
@@ -364,7 +380,10 @@ class EncoderNode(Node):
             self.finished.set_result(True)  # the timers stand still from here
         result = self.sampler.stop()
         self._read_clock()
-        self._publish_batch(self.sampler.drain())
+        slots = self.sampler.drain()
+        while not self._publish_batch(slots):
+            slots = slots[:0]
+            self._batches.wait_for_all_acked(Duration(seconds=1.0))
         self._batches.wait_for_all_acked(Duration(seconds=2.0))
         error = self._error or result.get("error", "")
         stats = self.pipeline.stats
