@@ -192,3 +192,12 @@ def test_stamps_keep_rising_when_the_clock_offset_moves_back_between_batches():
     stamps = np.concatenate([a[:, STAMP], b[:, STAMP]])
     assert np.all(np.diff(stamps) > 0)
     assert b[0, STAMP] == pytest.approx(a[-1, STAMP] + 1e-6, abs=3e-7)
+
+
+def test_a_cpu_that_does_not_exist_is_a_warning_not_a_failure():
+    sampler = Sampler(SamplerConfig(backend=EMULATED, cpu=4096))
+    try:
+        assert any("cannot pin the sampler to CPU 4096" in w for w in sampler.info.warnings)
+        assert len(drain_for(sampler, 0.1)) > 0
+    finally:
+        sampler.close()
