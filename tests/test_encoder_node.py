@@ -99,8 +99,14 @@ def test_encoder_node_process_delivers_8_khz_without_gaps_equal_to_the_motion(
     assert published and int(published.group(1)) == n, node.output()
 
     stamps = table[:, STAMP]
-    ten_s = np.searchsorted(stamps, stamps[0] + 10.0)
-    rate = (ten_s - 1) / (stamps[ten_s - 1] - stamps[0])
+    # Rate over 10 s, between the first and the last on-time sample of the
+    # window: an on-time stamp is within half a period of its deadline, while
+    # a LATE one at an end (a 10 ms stall at start-up under load) would move
+    # an end-to-end figure by its lateness / 10 s (seen: 8008.6 Hz).
+    window = np.flatnonzero((stamps < stamps[0] + 10.0) & (table[:, FLAGS] == 0))
+    first, last = window[0], window[-1]
+    assert stamps[last] - stamps[first] > 9.9
+    rate = (index[last] - index[first]) / (stamps[last] - stamps[first])
     assert rate == pytest.approx(8000.0, rel=1e-3)
 
     # a good chip: no flag but LATE (which this shared machine may cause)
@@ -117,9 +123,16 @@ def test_encoder_node_process_delivers_8_khz_without_gaps_equal_to_the_motion(
     # normal priority under the whole suite's load it was 35 to 65 % here.
     good = table[:, FLAGS] == 0
     assert good.sum() > 1000, f"only {good.sum()} of {n} samples on time"
+    ten_s = np.searchsorted(stamps, stamps[0] + 10.0)
+    end_to_end = (ten_s - 1) / (stamps[ten_s - 1] - stamps[0])
     worst = np.abs(error[good]).max()
     assert worst <= LSB, f"max error {worst / LSB:.2f} counts"
     assert np.abs(error).max() < as5311.POLE_PAIR_M / 4  # late ones: no pole-pair slip
+    print(
+        f"encoder_node over DDS: {n} samples, rate from stamps over 10 s {rate:.3f} Hz"
+        f" (first to last sample of the window: {end_to_end:.3f} Hz),"
+        f" late {100 * (1 - good.mean()):.1f} %, worst on-time error {worst / LSB:.2f} counts"
+    )
     travel = np.ptp(expected)
     assert travel > as5311.POLE_PAIR_M  # the test crossed pole pairs
 

@@ -67,8 +67,11 @@ from legdrop_daq.encoder_stream import ClockMap, EncoderPipeline
 from legdrop_daq.node_main import run_node
 from legdrop_daq.params import check_float, declare_float, declare_int
 
-#: Batches one drain publishes at most; a backlog goes out over several drains.
-_MAX_BATCHES_PER_DRAIN = 10
+#: Batches one drain publishes at most; a backlog goes out over several drains
+#: (three per batch period: twice real time). Bursts of ten per drain lost
+#: batches on a loaded machine: a subscriber that falls behind by a reliable
+#: keep-last(100) history loses the oldest.
+_MAX_BATCHES_PER_DRAIN = 3
 
 _LEVEL = {
     as5311.MagnetState.OK: DiagnosticStatus.OK,
@@ -249,8 +252,7 @@ class EncoderNode(Node):
 
         After a stall (or while waiting for subscribers) the ring holds more
         than one batch period. At most ``max_batches`` go out per call, the
-        rest waits for the next drain: a reliable keep-last(100) publisher
-        would drop unacknowledged batches from a larger burst.
+        rest waits for the next drain.
         """
         if len(slots):
             self._backlog = np.concatenate((self._backlog, slots)) if len(self._backlog) else slots
