@@ -24,6 +24,7 @@ ROSDEP_KEYS = {
     "yaml": "python3-yaml",
     "matplotlib": "python3-matplotlib",
     "rosbags": "python3-rosbags-pip",  # PyPI only: the pip rosdep key (ros/rosdistro#37795)
+    "gpiod": "python3-libgpiod",
 }
 ROS_PACKAGES = {
     "rclpy", "rcl_interfaces", "std_msgs", "sensor_msgs", "geometry_msgs",

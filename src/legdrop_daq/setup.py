@@ -26,6 +26,7 @@ setup(
             "condition_node = legdrop_daq.condition_node:main",
             "legdrop-record = legdrop_daq.record:main",
             "legdrop-play = legdrop_daq.play:main",
+            "encoder_node = legdrop_daq.encoder_node:main",
         ],
     },
 )
