@@ -177,7 +177,10 @@ def test_play_publishes_every_message_at_the_recorded_pace(make_node, spin, laun
     listener.create_subscription(
         Clock, "/clock", lambda m: clocks.append(m.clock.sec + m.clock.nanosec * 1e-9), 10
     )
-    player = launch("legdrop-play", str(tmp_path / "bag"), "--rate", "2", "--clock")
+    player = launch(
+        "legdrop-play", str(tmp_path / "bag"), "--rate", "2", "--clock",
+        "--wait-for-subscribers", "1", "--delay", "0.5",
+    )  # fmt: skip
     assert spin([listener], lambda: len(tables[FORCE.name]) == 200, 60.0), player.output()
     assert player.wait(timeout=30) == 0, player.output()
 

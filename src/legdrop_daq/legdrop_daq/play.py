@@ -1,6 +1,7 @@
 """legdrop-play: publish a bag's messages with their original timing.
 
-    legdrop-play BAG [--rate R] [--clock] [--loop] [--delay S] [--topics T ...]
+    legdrop-play BAG [--rate R] [--clock] [--loop] [--delay S]
+                 [--wait-for-subscribers N] [--topics T ...]
                  [--ros-args ...]
 
 For a pip-only install without ``ros2 bag``. Reads a rosbag2 bag (mcap or
@@ -10,7 +11,9 @@ QoS on legdrop topics. ``--clock`` also publishes /clock with the bag's time,
 for nodes with use_sim_time (the sample stamps inside the batches are on the
 recording's clock, so an analysis node with use_sim_time sees consistent
 times). ``--loop`` starts again at the end: consumers see time jump back.
-``--delay`` waits before the first message so that subscribers are matched.
+``--delay`` waits before the first message so that subscribers are matched;
+``--wait-for-subscribers N`` waits instead until N subscribers listen to
+every batch topic of the bag (then the delay counts from there).
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosgraph_msgs.msg import Clock
 
 from legdrop_daq.bags import BagError
-from legdrop_daq.contract import ContractError, rclpy_qos, topic_spec
+from legdrop_daq.contract import ENCODER, FORCE, ContractError, rclpy_qos, topic_spec
 from legdrop_daq.node_main import run_node
 from legdrop_daq.record import message_class
 
@@ -83,7 +86,15 @@ class PlayerNode(Node):
         self.finished = Future()
         self._messages: Iterator[Any] | None = None
         self._pending: Any = None
-        self._start_wall = time.monotonic() + options.delay
+        self._delay_s = options.delay
+        self._wait_for = options.wait_for_subscribers
+        self._batch_publishers = [
+            p for topic, p in self.publishers_by_topic.items()
+            if topic_is_batch(topic)
+        ]  # fmt: skip
+        self._start_wall: float | None = (
+            None if self._wait_for else time.monotonic() + self._delay_s
+        )
         self._last_clock = 0.0
         self._bag_start = self.reader.start_time
         self.get_logger().info(
@@ -94,10 +105,15 @@ class PlayerNode(Node):
         self.create_timer(_TICK_S, self._tick)
 
     def _bag_now(self, wall: float) -> int:
+        assert self._start_wall is not None
         return self._bag_start + int((wall - self._start_wall) * self.rate * 1e9)
 
     def _tick(self) -> None:
         wall = time.monotonic()
+        if self._start_wall is None:
+            if all(p.get_subscription_count() >= self._wait_for for p in self._batch_publishers):
+                self._start_wall = wall + self._delay_s
+            return
         if wall < self._start_wall or self.finished.done():
             return
         now_ns = self._bag_now(wall)
@@ -150,8 +166,20 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         "--delay", type=float, default=1.0, metavar="S",
         help="seconds to wait before the first message (default 1)",
     )  # fmt: skip
+    parser.add_argument(
+        "--wait-for-subscribers", type=int, default=0, metavar="N",
+        help="start once N subscribers listen to every batch topic of the bag",
+    )  # fmt: skip
     parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
     return parser.parse_args(remove_ros_args(argv)[1:])
+
+
+def topic_is_batch(topic: str) -> bool:
+    """True for the two full-rate batch topics (also under a namespace)."""
+    try:
+        return topic_spec(topic).name in (ENCODER.topic, FORCE.topic)
+    except ContractError:
+        return False
 
 
 def main(argv: list[str] | None = None) -> int:
