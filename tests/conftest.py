@@ -33,8 +33,10 @@ def pytest_configure(config: pytest.Config) -> None:
     global _lease, _log_dir
     _lease = reserve_domain_id()
     _log_dir = tempfile.mkdtemp(prefix="legdrop-test-roslog-")
+    # (Built before the clear: sandbox_env starts from this environment, PATH included.)
+    env = sandbox_env(_lease.domain_id, _log_dir)
     os.environ.clear()
-    os.environ.update(sandbox_env(_lease.domain_id, _log_dir))
+    os.environ.update(env)
 
 
 def pytest_report_header(config: pytest.Config) -> str:
