@@ -24,6 +24,7 @@ setup(
     entry_points={
         "console_scripts": [
             "condition_node = legdrop_daq.condition_node:main",
+            "force_bridge_node = legdrop_daq.force_bridge_node:main",
         ],
     },
 )

@@ -1,0 +1,398 @@
+"""force_bridge_node: the Arduino force channel on legdrop/force/samples.
+
+Reads the frames of DESIGN.md section 5 from the Arduino's USB serial port
+(a pyserial reader thread), maps device time to this node's clock and
+counts to newtons (:mod:`legdrop_daq.force_bridge`), and publishes
+
+- legdrop/force/samples: every sample, in batches of ``batch_period_s``;
+- legdrop/force/wrench: the latest sample at ``dashboard_rate_hz`` (force.z);
+- /diagnostics: link state, rate, CRC errors, gaps, resyncs, device
+  overruns, clock offset and drift, once a second.
+
+Service ``~/tare`` (std_srvs/Trigger): the mean of the next ``tare_samples``
+samples becomes the zero (parameter ``zero_n`` is set to it).
+
+A port that is missing or vanishes: one line on the log, ERROR in
+/diagnostics, a retry every ``retry_period_s``; the node resumes when the
+device is back and flags the first sample after the outage SAMPLES_LOST.
+With ``open_timeout_s`` > 0 it exits (status 1) instead if the port has not
+opened that long after start.
+
+    ros2 run legdrop_daq force_bridge_node --ros-args \\
+        --params-file config/bench.yaml -p newtons_per_volt:=<your sensor's>
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.task import Future
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from legdrop_daq.contract import (
+    BATCH_PERIOD_S,
+    BATCH_QOS,
+    DASHBOARD_QOS,
+    DIAGNOSTICS_QOS,
+    DIAGNOSTICS_TOPIC,
+    FORCE,
+    FORCE_WRENCH_TOPIC,
+    STAMP,
+    VALUE,
+    rclpy_qos,
+)
+from legdrop_daq.force_bridge import ForceBridge, Tare
+from legdrop_daq.force_channel import UNO_DEFAULT_REFERENCE_V, ForceCalibration
+from legdrop_daq.force_protocol import BAUD
+from legdrop_daq.node_main import run_node
+from legdrop_daq.params import check_float, declare_float, declare_int
+from legdrop_daq.serial_link import LinkState, SerialLink, pyserial_opener
+
+_CALIBRATION = ("newtons_per_volt", "zero_n", "adc_reference_v")
+_DIAGNOSTICS_PERIOD_S = 1.0
+
+
+def _time_msg(stamp_s: float) -> Time:
+    sec = math.floor(stamp_s)
+    return Time(sec=int(sec), nanosec=min(round((stamp_s - sec) * 1e9), 999_999_999))
+
+
+class ForceBridgeNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("force_bridge_node", **kwargs)
+        self.port = self.declare_parameter(
+            "port", "/dev/ttyACM0", ParameterDescriptor(description="the Arduino's serial port")
+        ).value
+        self.baud = declare_int(self, "baud", BAUD, "serial baud rate (the firmware's)", minimum=1)
+        self.declare_parameter(
+            "newtons_per_volt",
+            math.nan,
+            ParameterDescriptor(
+                description="your force sensor's calibration, N per volt at the ADC input",
+                dynamic_typing=True,
+            ),
+        )
+        declare_float(self, "zero_n", 0.0, "force at 0 counts offset; set by ~/tare")
+        declare_float(
+            self, "adc_reference_v", UNO_DEFAULT_REFERENCE_V, "ADC reference voltage", positive=True
+        )
+        calibration = self._calibration(self._values())
+        batch_period_s = declare_float(
+            self, "batch_period_s", BATCH_PERIOD_S, "time span of one batch", positive=True
+        )
+        dashboard_rate_hz = declare_float(
+            self, "dashboard_rate_hz", 100.0, "legdrop/force/wrench rate; 0 = off", minimum=0.0
+        )
+        self.tare_samples = declare_int(
+            self, "tare_samples", 200, "samples averaged by ~/tare", minimum=1
+        )
+        retry_period_s = declare_float(
+            self, "retry_period_s", 1.0, "time between attempts to open the port", positive=True
+        )
+        self.open_timeout_s = declare_float(
+            self,
+            "open_timeout_s",
+            0.0,
+            "exit (status 1) if the port has not opened this long after start; 0 = retry forever",
+            minimum=0.0,
+        )
+        self.frame_id = self.declare_parameter("frame_id", "force_plate").value
+        usb_latency_s = declare_float(
+            self,
+            "usb_latency_s",
+            0.0,
+            "least latency of the USB serial path beyond the frame's own bytes",
+            minimum=0.0,
+        )
+
+        self.bridge = ForceBridge(calibration, baud=self.baud, usb_latency_s=usb_latency_s)
+        self._lock = threading.Lock()
+        self._rows: list[np.ndarray] = []
+        self._latest: tuple[float, float] | None = None  # stamp, force of the newest sample
+        self._wrench_sent: float | None = None
+        self._tare: Tare | None = None
+        self._tare_done = threading.Event()
+        self._link_message = "not started"
+        self._lost_at: float | None = None
+        self._started = time.monotonic()
+        self._window = self._figures()
+        self._window_time = time.monotonic()
+        self.exit_status = 0
+        self.finished = Future()
+
+        self._samples_pub = self.create_publisher(
+            Float64MultiArray, FORCE.topic, rclpy_qos(BATCH_QOS)
+        )
+        self._wrench_pub = self.create_publisher(
+            WrenchStamped, FORCE_WRENCH_TOPIC, rclpy_qos(DASHBOARD_QOS)
+        )
+        self._diagnostics_pub = self.create_publisher(
+            DiagnosticArray, DIAGNOSTICS_TOPIC, rclpy_qos(DIAGNOSTICS_QOS)
+        )
+        self.create_service(Trigger, "~/tare", self._on_tare)
+        self.add_on_set_parameters_callback(self._check_change)
+        self.add_post_set_parameters_callback(self._apply_change)
+        self.create_timer(batch_period_s, self._publish_batch)
+        if dashboard_rate_hz > 0:
+            self.create_timer(1.0 / dashboard_rate_hz, self._publish_wrench)
+        self.create_timer(_DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+
+        self.link = SerialLink(
+            pyserial_opener(self.port, self.baud),
+            on_data=self._on_data,
+            on_state=self._on_link_state,
+            on_closed=self._on_port_closed,
+            clock=self._now,
+            retry_period_s=retry_period_s,
+            name=self.port,
+        )
+        self.get_logger().info(
+            f"force bridge on {self.port} at {self.baud} baud:"
+            f" {calibration.newtons_per_volt:g} N/V, zero {calibration.zero_n:g} N,"
+            f" reference {calibration.adc_reference_v:g} V"
+        )
+        self.link.start()
+
+    # -- parameters ------------------------------------------------------
+
+    def _values(self) -> dict[str, Any]:
+        return {name: self.get_parameter(name).value for name in _CALIBRATION}
+
+    @staticmethod
+    def _calibration(values: dict[str, Any]) -> ForceCalibration:
+        npv = values["newtons_per_volt"]
+        if isinstance(npv, float) and math.isnan(npv):
+            raise ValueError(
+                "parameter newtons_per_volt is not set: give your force sensor's calibration"
+                " (-p newtons_per_volt:=... or in the params file); the design has no such figure"
+            )
+        return ForceCalibration(
+            newtons_per_volt=check_float("newtons_per_volt", npv),
+            zero_n=check_float("zero_n", values["zero_n"]),
+            adc_reference_v=check_float(
+                "adc_reference_v", values["adc_reference_v"], positive=True
+            ),
+        )
+
+    def _check_change(self, parameters: list[Parameter]) -> SetParametersResult:
+        values = self._values()
+        values.update({p.name: p.value for p in parameters if p.name in _CALIBRATION})
+        fixed = [p.name for p in parameters if p.name not in (*_CALIBRATION, "use_sim_time")]
+        if fixed:
+            return SetParametersResult(
+                successful=False, reason=f"{', '.join(fixed)} can only be set at start"
+            )
+        try:
+            self._calibration(values)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_change(self, parameters: list[Parameter]) -> None:
+        if any(p.name in _CALIBRATION for p in parameters):
+            calibration = self._calibration(self._values())
+            with self._lock:
+                self.bridge.set_calibration(calibration)
+
+    # -- reader thread ---------------------------------------------------
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_data(self, data: bytes, receive_s: float) -> None:
+        with self._lock:
+            rows = self.bridge.receive(data, receive_s)
+            self._keep(rows)
+            if self._tare is not None and self._tare.done:
+                self._tare = None
+                self._tare_done.set()
+
+    def _on_port_closed(self, receive_s: float) -> None:
+        with self._lock:
+            self._keep(self.bridge.port_closed(receive_s))
+
+    def _keep(self, rows: np.ndarray) -> None:
+        if len(rows):
+            self._rows.append(rows)
+            self._latest = (float(rows[-1, STAMP]), float(rows[-1, VALUE]))
+
+    def _on_link_state(self, state: LinkState, message: str) -> None:
+        retry = f"retrying every {self.link.retry_period_s:g} s"
+        if state is LinkState.OPEN:
+            if self._lost_at is not None:
+                away = time.monotonic() - self._lost_at
+                message += f" again after {away:.1f} s; the gap is flagged in the samples"
+            self._lost_at = None
+            self.get_logger().info(message)
+        elif state is LinkState.LOST:
+            self._lost_at = time.monotonic()
+            self.get_logger().error(f"{message}; {retry}")
+        else:
+            self.get_logger().error(f"{message}; {retry}")
+        self._link_message = message
+
+    # -- timers ------------------------------------------------------------
+
+    def _publish_batch(self) -> None:
+        with self._lock:
+            rows, self._rows = self._rows, []
+        if rows:
+            self._samples_pub.publish(FORCE.to_rclpy(np.concatenate(rows)))
+        if (
+            self.open_timeout_s > 0
+            and self.link.opens == 0
+            and time.monotonic() - self._started > self.open_timeout_s
+            and not self.finished.done()
+        ):
+            self.get_logger().error(
+                f"{self.port} did not open within open_timeout_s = {self.open_timeout_s:g} s:"
+                f" {self._link_message}"
+            )
+            self.exit_status = 1
+            self.finished.set_result(True)
+
+    def _publish_wrench(self) -> None:
+        latest = self._latest
+        if latest is None or latest[0] == self._wrench_sent:
+            return
+        msg = WrenchStamped()
+        msg.header.stamp = _time_msg(latest[0])
+        msg.header.frame_id = self.frame_id
+        msg.wrench.force.z = latest[1]
+        self._wrench_pub.publish(msg)
+        self._wrench_sent = latest[0]
+
+    def _figures(self) -> dict[str, Any]:
+        bridge = self.bridge
+        parser = bridge.parser
+        return {
+            "samples": bridge.samples,
+            "lost": bridge.lost,
+            "gaps": bridge.gaps,
+            "crc_errors": parser.crc_errors,
+            "bytes_skipped": parser.bytes_skipped,
+            "resyncs": parser.resyncs,
+            "rejected_frames": parser.rejected,
+            "device_restarts": bridge.unwrap.restarts,
+            "device_overruns": bridge.unwrap.overruns,
+            "saturated": bridge.saturated,
+        }
+
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            figures = self._figures()
+            estimate = self.bridge.clock.estimate
+            settled = self.bridge.clock.settled
+            zero_n = self.bridge.calibration.zero_n
+        now = time.monotonic()
+        window = {k: v - self._window.get(k, 0) for k, v in figures.items()}
+        span = now - self._window_time
+        self._window, self._window_time = figures, now
+        rate = window["samples"] / span if span > 0 else 0.0
+        state = self.link.state
+
+        status = DiagnosticStatus(name=f"{self.get_name()}: force", hardware_id=self.port)
+        problems = []
+        if state is not LinkState.OPEN:
+            status.level = DiagnosticStatus.ERROR
+            problems.append(f"port {state.value}: {self._link_message}")
+        else:
+            if window["samples"] == 0:
+                problems.append("no samples from the device")
+            for key, what in (
+                ("lost", "samples lost"),
+                ("crc_errors", "CRC errors"),
+                ("resyncs", "resyncs"),
+                ("device_overruns", "device overruns"),
+                ("saturated", "saturated samples"),
+            ):
+                if window[key] > 0:
+                    problems.append(f"{window[key]} {what}")
+            if window["samples"] and not settled:
+                problems.append("clock mapping settling")
+            status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        status.message = "; ".join(problems) if problems else "receiving"
+        values: dict[str, Any] = {
+            "link": state.value,
+            "port": self.port,
+            "rate_hz": f"{rate:.1f}",
+            **figures,
+            "clock_offset_s": f"{estimate.offset_s:.6f}" if estimate else "",
+            "clock_drift_ppm": f"{estimate.drift * 1e6:.2f}" if estimate else "",
+            "clock_settled": settled,
+            "zero_n": f"{zero_n:.6g}",
+            "port_opens": self.link.opens,
+        }
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(array)
+
+    # -- tare ----------------------------------------------------------------
+
+    def _on_tare(self, request: Trigger.Request, response: Trigger.Response) -> Any:
+        """Average the next tare_samples samples (the reader thread collects
+        them; this waits, a few tenths of a second, with the batches kept)."""
+        with self._lock:
+            tare = self.bridge.start_tare(self.tare_samples)
+            self._tare_done.clear()
+            self._tare = tare
+        self.get_logger().info(f"tare: averaging the next {self.tare_samples} samples")
+        timeout_s = self.tare_samples * 1e-3 + 3.0
+        if not self._tare_done.wait(timeout_s):
+            with self._lock:
+                self._tare = self.bridge.tare = None
+            tare.error = (
+                f"only {len(tare.values)} of {tare.samples} samples came within"
+                f" {timeout_s:g} s ({self._link_message})"
+            )
+        if tare.error:
+            response.success = False
+            response.message = f"tare failed: {tare.error}"
+            self.get_logger().error(response.message)
+        else:
+            assert tare.zero_n is not None
+            # The bridge uses it already; the parameter says so too.
+            self.set_parameters([Parameter("zero_n", value=tare.zero_n)])
+            response.success = True
+            response.message = f"zero_n = {tare.zero_n:.6g} N (mean of {len(tare.values)} samples)"
+            self.get_logger().info(response.message)
+        return response
+
+    # -- end -----------------------------------------------------------------
+
+    def finish(self) -> int:
+        self.link.stop()
+        with self._lock:
+            rows, self._rows = self._rows, []
+        if rows:
+            table = np.concatenate(rows)
+            try:
+                self._samples_pub.publish(FORCE.to_rclpy(table))
+            except Exception:  # Ctrl-C shut the ROS context down first
+                print(
+                    f"force_bridge_node: the last {len(table)} samples (from index"
+                    f" {int(table[0, 0])}) came after the end and were not published",
+                    file=sys.stderr,
+                )
+        return self.exit_status
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(ForceBridgeNode, args, prog="force_bridge_node")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,116 @@
+"""The bridge's core: frames in, rows of legdrop/force/samples out."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from legdrop_daq.contract import FLAGS, FORCE, INDEX, STAMP, VALUE, ForceFlag
+from legdrop_daq.force_bridge import ForceBridge, TareError
+from legdrop_daq.force_channel import ForceCalibration
+from legdrop_daq.force_protocol import TYPE_SAMPLE, TYPE_STATUS, encode_frame
+
+CAL = ForceCalibration(newtons_per_volt=50.0, zero_n=2.0)  # 0.244 N per count
+
+
+def frames(seqs, counts, t0_us=1_000_000):
+    return b"".join(
+        encode_frame(TYPE_SAMPLE, s, t0_us + 1000 * (s - seqs[0]), c)
+        for s, c in zip(seqs, counts, strict=True)
+    )
+
+
+def feed(bridge, data, receive_s=100.0):
+    """All of data's frames, received at receive_s. (A frame is decided
+    once the byte after it is there: a last 0xA5 makes it come now.)"""
+    rows = bridge.receive(data + b"\xa5", receive_s)
+    return np.vstack([rows, bridge.port_closed(receive_s)])
+
+
+def test_counts_become_newtons_of_the_calibration_and_rails_are_flagged():
+    bridge = ForceBridge(CAL)
+    counts = [0, 1, 512, 1022, 1023]
+    table = feed(bridge, frames(list(range(5)), counts))
+    FORCE.check(table)
+    # By hand: counts * 50 N/V * 5 V / 1024 - 2 N
+    assert table[:, VALUE] == pytest.approx(
+        [-2.0, 50 * 5 / 1024 - 2, 123.0, 1022 * 50 * 5 / 1024 - 2, 1023 * 50 * 5 / 1024 - 2]
+    )
+    assert table[:, FLAGS].tolist() == [2, 0, 0, 0, 2]
+    assert table[:, INDEX].tolist() == [0, 1, 2, 3, 4]
+    assert bridge.saturated == 2
+
+
+def test_a_gap_in_seq_is_a_gap_in_the_index_and_flags_the_next_sample():
+    bridge = ForceBridge(CAL)
+    seqs = [10, 11, 12, 15, 16]
+    data = frames(seqs, [100] * 5)
+    table = feed(bridge, data)
+    assert table[:, INDEX].tolist() == seqs
+    assert table[:, FLAGS].tolist() == [0, 0, 0, int(ForceFlag.SAMPLES_LOST), 0]
+    assert bridge.lost == 2 and bridge.gaps == 1
+
+
+def test_stamps_follow_device_time_and_lie_before_the_receive_time():
+    bridge = ForceBridge(CAL)
+    table = feed(bridge, frames(list(range(20)), [300] * 20), receive_s=500.0)
+    assert np.allclose(np.diff(table[:, STAMP]), 1e-3)
+    # The last sample: taken its frame's latency before it arrived.
+    assert table[-1, STAMP] == pytest.approx(500.0 - bridge.latency_s)
+
+
+def test_after_the_port_was_away_the_first_sample_is_flagged():
+    bridge = ForceBridge(CAL)
+    first = feed(bridge, frames(list(range(10)), [200] * 10), 10.0)  # then the port closed
+    # The device kept running: its numbering says exactly what was lost.
+    after = feed(
+        bridge, frames(list(range(3010, 3020)), [200] * 10, t0_us=1_000_000 + 3_010_000), 13.02
+    )
+    assert after[0, INDEX] == 3010
+    assert after[0, FLAGS] == ForceFlag.SAMPLES_LOST
+    assert np.all(after[1:, FLAGS] == 0)
+    assert after[0, STAMP] - first[-1, STAMP] == pytest.approx(3.001, abs=1e-6)
+    assert bridge.lost == 3000
+
+
+def test_a_device_restart_estimates_the_lost_samples_from_the_clock():
+    bridge = ForceBridge(CAL)
+    before = feed(bridge, frames(list(range(500, 520)), [200] * 20, t0_us=9_000_000), 50.0)
+    # The Uno reset (its port was opened again): seq and micros() from 0, 2 s later.
+    after = feed(bridge, frames(list(range(30)), [210] * 30, t0_us=1_000), 52.0)
+    assert after[0, FLAGS] == ForceFlag.SAMPLES_LOST
+    assert np.all(np.diff(after[:, INDEX]) == 1)
+    # 2 s between the last frames' arrivals, less the 29 ms of the new ones.
+    missing = after[0, INDEX] - before[-1, INDEX] - 1
+    assert missing == pytest.approx(2000 - 30, abs=2)
+    assert after[0, STAMP] > before[-1, STAMP]
+    assert bridge.unwrap.restarts == 1
+
+
+def test_status_frames_report_overruns_and_carry_no_sample():
+    bridge = ForceBridge(CAL)
+    data = frames([0, 1, 2], [5, 5, 5]) + encode_frame(TYPE_STATUS, 2, 1_002_300, 7)
+    data += encode_frame(TYPE_SAMPLE, 3, 1_003_000, 5)
+    table = feed(bridge, data)
+    assert table[:, INDEX].tolist() == [0, 1, 2, 3]
+    assert bridge.unwrap.overruns == 7
+
+
+def test_tare_takes_the_mean_of_the_next_samples_as_zero():
+    bridge = ForceBridge(CAL)
+    tare = bridge.start_tare(4)
+    feed(bridge, frames([0, 1, 2, 3, 4, 5], [400, 402, 404, 406, 999, 999]))
+    assert tare.done and not tare.error
+    assert tare.zero_n == pytest.approx(403 * 50 * 5 / 1024)
+    table = feed(bridge, frames([6, 7], [403, 403], t0_us=1_006_000))
+    assert table[:, VALUE] == pytest.approx([0.0, 0.0])
+
+
+def test_tare_refuses_saturated_samples():
+    bridge = ForceBridge(CAL)
+    tare = bridge.start_tare(3)
+    feed(bridge, frames([0, 1, 2], [1023, 500, 500]))
+    assert tare.done and "saturated" in tare.error
+    assert bridge.calibration.zero_n == CAL.zero_n
+    with pytest.raises(TareError):
+        bridge.start_tare(0)
