@@ -140,6 +140,10 @@ def _crc8_table(poly: int) -> bytes:
 
 
 _CRC_TABLE = _crc8_table(CRC8_POLY)
+#: Two bytes at a time: _CRC_TABLE16[(crc << 8) ^ (b0 << 8 | b1)] is the CRC
+#: after b0 then b1.
+_CRC_TABLE16 = bytes(_CRC_TABLE[_CRC_TABLE[w >> 8] ^ (w & 0xFF)] for w in range(1 << 16))
+_CRC_WORDS = struct.Struct(">5H")  # bytes 2..11 of a frame as big-endian pairs
 
 
 def crc8(data: Iterable[int] | bytes, crc: int = CRC8_INIT) -> int:
@@ -311,36 +315,60 @@ class FrameParser:
         buf = self._buf
         n = len(buf)
         pos = self._pos
-        table = _CRC_TABLE
+        t16 = _CRC_TABLE16
+        words = _CRC_WORDS.unpack_from
         unpack = _BODY.unpack_from
+        find = buf.find
+        append = out.append
+        base = self._base
         while True:
-            p = buf.find(SYNC, pos)
+            p = find(SYNC, pos)
             if p < 0:
                 # Keep a last 0xA5: it may be the first half of a sync word.
                 keep = n - 1 if n > pos and buf[n - 1] == SYNC0 and not final else n
-                self._skip(keep - pos)
+                self.bytes_skipped += keep - pos
                 pos = keep
                 break
             if p > pos:
-                self._skip(p - pos)
+                self.bytes_skipped += p - pos
                 pos = p
             end = p + FRAME_SIZE
             if end + 1 > n and not (final and end <= n):
                 break  # wait for the frame and the byte after it
-            crc = 0
-            for i in range(p + 2, end):
-                crc = table[crc ^ buf[i]]
+            # CRC-8 of bytes 2..11, two bytes per table look-up: 0 if intact.
+            w0, w1, w2, w3, w4 = words(buf, p + 2)
+            crc = t16[(t16[(t16[(t16[(t16[w0] << 8) ^ w1] << 8) ^ w2] << 8) ^ w3] << 8) ^ w4]
             if crc:
                 self.crc_errors += 1
-                self._skip(1)
+                self.bytes_skipped += 1
                 pos = p + 1
                 continue
             frame_type, seq, t_us, value = unpack(buf, p + 2)
+            anchor = self._anchor
+            if (
+                frame_type == TYPE_SAMPLE
+                and anchor is not None
+                and value <= ADC_MAX_COUNT
+                and seq == (anchor[0] + 1) & 0xFFFF
+                and abs(((t_us - anchor[1]) & 0xFFFFFFFF) - SAMPLE_PERIOD_US) <= TIME_TOLERANCE_US
+                and find(SYNC, p + 2, end + 1) < 0
+                and not self._candidates
+            ):
+                # The next sample of a locked stream, nothing inside it: the
+                # checks below would all pass.
+                if base + p != self._last_end:
+                    self.resyncs += 1
+                self._last_end = base + end
+                self._anchor = (seq, t_us)
+                self.delivered += 1
+                append(Frame(frame_type, seq, t_us, value))
+                pos = end
+                continue
             if frame_type not in FRAME_TYPES or (
                 frame_type == TYPE_SAMPLE and value > ADC_MAX_COUNT
             ):
                 self.rejected += 1
-                self._skip(1)
+                self.bytes_skipped += 1
                 pos = p + 1
                 continue
             overlap = self._overlapped(p, final)
@@ -348,13 +376,13 @@ class FrameParser:
                 break  # wait for the bytes of the frame that may start inside
             if overlap:
                 self.rejected += 1
-                self._skip(1)
+                self.bytes_skipped += 1
                 pos = p + 1
                 continue
-            if self._judge(Frame(frame_type, seq, t_us, value), self._base + p, out):
+            if self._judge(Frame(frame_type, seq, t_us, value), base + p, out):
                 pos = end
             else:  # held as a candidate, or refused: look inside it too
-                self._skip(1)
+                self.bytes_skipped += 1
                 pos = p + 1
         self._pos = pos
 
