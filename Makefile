@@ -10,7 +10,7 @@ SETUP_STAMP := $(VENV)/.legdrop-setup
 SETUP_INPUTS := Makefile requirements.txt \
 	$(foreach p,$(PACKAGES),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 
-.PHONY: setup demo test clean
+.PHONY: setup demo test clean firmware firmware-toolchain
 
 setup: $(SETUP_STAMP)
 
@@ -28,4 +28,23 @@ test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)
 
 clean:
-	rm -rf $(VENV) build install log .pytest_cache
+	rm -rf $(VENV) build install log .pytest_cache $(FIRMWARE_DIR)/build
+
+# The Arduino force firmware and its simavr harness (src/legdrop_daq/firmware).
+# Installs Debian's AVR toolchain, the Arduino core, simavr and avrdude with
+# apt (as root, or through sudo): never part of `make setup`.
+FIRMWARE_DIR := src/legdrop_daq/firmware
+FIRMWARE_PACKAGES := gcc-avr binutils-avr avr-libc arduino-core-avr libsimavr-dev avrdude
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+firmware: firmware-toolchain
+	$(MAKE) -C $(FIRMWARE_DIR)
+
+firmware-toolchain:
+	@missing=$$(for p in $(FIRMWARE_PACKAGES); do \
+		dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q 'install ok installed' || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+		echo "firmware: installing" $$missing; \
+		$(SUDO) apt-get update -qq && \
+		$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; \
+	fi
