@@ -37,10 +37,18 @@ force_bridge_node:
     port: /dev/ttyACM0
     baud: 250000
     adc_reference_v: 5.0      # Uno default reference (AVcc)
+    # YOUR force sensor's calibration, newtons per volt at A0: not a figure
+    # of the design, so it is not set here, and the node will not start
+    # until you set it (here, or -p newtons_per_volt:=...).
+    # newtons_per_volt: <yours>
+    zero_n: 0.0               # force at 0 counts; ~/tare sets it
+    tare_samples: 200         # samples ~/tare averages
     batch_period_s: 0.01
     dashboard_rate_hz: 100.0  # legdrop/force/wrench; 0 = off
-    # The calibration of your force sensor (newtons per volt, zero) comes
-    # from your own calibration; it is not a figure of the design.
+    frame_id: force_plate     # legdrop/force/wrench header
+    retry_period_s: 1.0       # a missing port is tried again this often
+    open_timeout_s: 0.0       # > 0: exit if the port has not opened by then
+    usb_latency_s: 0.0        # least USB latency beyond the frame's own bytes, if measured
 
 # Drop segmentation and work loops (DESIGN.md 2).
 analysis_node:

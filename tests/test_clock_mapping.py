@@ -12,8 +12,10 @@ from legdrop_daq.force_protocol import BAUD
 #: frame's last byte has left its UART: 13 ADC clocks at 125 kHz, then
 #: 12 bytes of 10 bits at 250000 baud (independent of the module's figure).
 WIRE_S = 13 / 125e3 + 12 * 10 / BAUD
-#: The settling time the mapping promises (see the module documentation).
-SETTLE_S = 2.0
+#: The settling times the mapping promises (see the module documentation):
+#: with a crystal (100 ppm), and with the Uno's ceramic resonator (0.5 %).
+SETTLE_S = 1.0
+SETTLE_RESONATOR_S = 4.0
 
 
 def simulate(
@@ -59,15 +61,16 @@ def test_stamps_are_within_0_2_ms_at_p99_after_the_settling_time(ppm):
 
 @pytest.mark.parametrize("ppm", [100.0, 5000.0])
 def test_stamps_are_monotonic_and_continuous_from_the_first_sample(ppm):
-    stamps, truth, _ = simulate(ppm, seconds=10.0, seed=4)
+    stamps, truth, _ = simulate(ppm, seconds=12.0, seed=4)
     steps = np.diff(stamps)
     period = 1e-3 / (1 + ppm * 1e-6)
     # Never a jump: every step within the 2 % slew of the true period, plus
     # (until the drift is known) the drift itself.
     slack = 0.02 + 2 * abs(ppm) * 1e-6 + 1e-4
     assert np.all(np.abs(steps - period) <= slack * period)
-    # A ceramic resonator's 0.5 % settles as well.
-    error = np.abs(stamps - truth)[int(SETTLE_S * 1000) :]
+    # A ceramic resonator's 0.5 % settles as well, later.
+    settle_s = SETTLE_S if abs(ppm) <= 100 else SETTLE_RESONATOR_S
+    error = np.abs(stamps - truth)[int(settle_s * 1000) :]
     assert np.percentile(error, 99) < 0.2e-3
 
 

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
+from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
@@ -26,7 +29,10 @@ from legdrop_daq.contract import (
     ForceFlag,
     rclpy_qos,
 )
+from legdrop_daq.force_bridge_node import ForceBridgeNode
 from legdrop_daq.force_channel import ForceCalibration
+
+ROOT = Path(__file__).resolve().parents[1]
 
 CAL = ForceCalibration(newtons_per_volt=80.0)  # 0.39 N per count
 CAL_ARGS = ["-p", f"newtons_per_volt:={CAL.newtons_per_volt}"]
@@ -242,3 +248,23 @@ def test_without_a_calibration_the_node_refuses_to_start_in_one_line(launch, tmp
     assert bridge.wait(timeout=20.0) == 2
     lines = [line for line in bridge.output().splitlines() if line.strip()]
     assert lines == [lines[0]] and "newtons_per_volt is not set" in lines[0]
+
+
+def test_the_bench_file_sets_only_parameters_the_node_has(make_node, tmp_path):
+    bench = yaml.safe_load((ROOT / "config" / "bench.yaml").read_text())
+    params = bench["force_bridge_node"]["ros__parameters"]
+    assert "newtons_per_volt" not in params  # the user's own figure
+    node = make_node(
+        ForceBridgeNode,
+        parameter_overrides=[
+            Parameter("port", value=str(tmp_path / "none")),
+            Parameter("newtons_per_volt", value=50.0),
+        ],
+    )
+    try:
+        declared = {name: node.get_parameter(name).value for name in params}
+    finally:
+        node.link.stop()
+    # Every key is a parameter of the node, and its defaults are the file's.
+    assert declared.pop("port") == str(tmp_path / "none")
+    assert declared == {k: v for k, v in params.items() if k != "port"}

@@ -37,9 +37,14 @@ Stamps
 Stamps follow the estimate without jumps: each stamp is the last stamp plus
 the elapsed device time at the estimated rate, corrected towards the
 estimate by at most ``max_slew`` (2 %) of the elapsed time. So stamps are
-monotonic and continuous, and after the first burst's error (up to a burst
-interval) has been slewed away (16 ms at 2 %: 0.8 s) they follow the
-estimate exactly. :attr:`ClockMapper.settled` says when that is.
+monotonic and continuous, and once the first burst's error (up to a burst
+interval) has been slewed away they follow the estimate.
+:attr:`ClockMapper.settled` says when that is.
+
+Settling (tests/test_clock_mapping.py, 1 to 16 ms bursts): with a 100 ppm
+crystal the error stays under 0.2 ms from 1 s on (measured: from 0.05 to
+0.2 s; p99 30 to 80 us after); with a 0.5 % resonator from 4 s on (the
+drift is fitted from 1 s on; measured: 1.5 to 3 s).
 """
 
 from __future__ import annotations
