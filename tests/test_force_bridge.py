@@ -8,7 +8,7 @@ import pytest
 from legdrop_daq.contract import FLAGS, FORCE, INDEX, STAMP, VALUE, ForceFlag
 from legdrop_daq.force_bridge import ForceBridge, TareError
 from legdrop_daq.force_channel import ForceCalibration
-from legdrop_daq.force_protocol import TYPE_SAMPLE, TYPE_STATUS, encode_frame
+from legdrop_daq.force_protocol import SYNC, TYPE_SAMPLE, TYPE_STATUS, encode_frame
 
 CAL = ForceCalibration(newtons_per_volt=50.0, zero_n=2.0)  # 0.244 N per count
 
@@ -22,8 +22,8 @@ def frames(seqs, counts, t0_us=1_000_000):
 
 def feed(bridge, data, receive_s=100.0):
     """All of data's frames, received at receive_s. (A frame is decided
-    once the byte after it is there: a last 0xA5 makes it come now.)"""
-    rows = bridge.receive(data + b"\xa5", receive_s)
+    once the sync word after it is there: a last one makes it come now.)"""
+    rows = bridge.receive(data + SYNC, receive_s)
     return np.vstack([rows, bridge.port_closed(receive_s)])
 
 

@@ -268,3 +268,27 @@ def test_the_bench_file_sets_only_parameters_the_node_has(make_node, tmp_path):
     # Every key is a parameter of the node, and its defaults are the file's.
     assert declared.pop("port") == str(tmp_path / "none")
     assert declared == {k: v for k, v in params.items() if k != "port"}
+
+
+def test_calibration_changes_at_run_time_and_other_parameters_do_not(make_node, tmp_path):
+    node = make_node(
+        ForceBridgeNode,
+        parameter_overrides=[
+            Parameter("port", value=str(tmp_path / "none")),
+            Parameter("newtons_per_volt", value=50.0),
+        ],
+    )
+    try:
+        ok, refused, bad = node.set_parameters(
+            [
+                Parameter("zero_n", value=1.5),
+                Parameter("dashboard_rate_hz", value=50.0),
+                Parameter("newtons_per_volt", value=0.0),
+            ]
+        )
+    finally:
+        node.link.stop()
+    assert ok.successful
+    assert node.bridge.calibration == ForceCalibration(newtons_per_volt=50.0, zero_n=1.5)
+    assert not refused.successful and "only be set at start" in refused.reason
+    assert not bad.successful and "newtons_per_volt must not be 0" in bad.reason

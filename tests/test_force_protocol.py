@@ -161,9 +161,9 @@ def test_parser_holds_a_frame_until_the_next_byte_and_flush_releases_it():
     data = wire(frames)
     parser = FrameParser()
     assert parser.feed(data[:12]) == []  # the first frame waits for its successor to lock
-    assert parser.feed(data[12:24]) == []  # the second waits for the byte after it
-    assert parser.feed(data[24:25]) == frames[:2]
-    assert parser.feed(data[25:]) == []
+    assert parser.feed(data[12:25]) == []  # the second waits for the sync word after it
+    assert parser.feed(data[25:26]) == frames[:2]
+    assert parser.feed(data[26:]) == []
     assert parser.flush() == frames[2:]
     assert parser.pending_bytes() == 0
 
@@ -296,9 +296,29 @@ def damage_stream(rng: np.random.Generator, n: int) -> tuple[bytes, list[Frame],
     # Two frames that overlap (the first one's CRC byte lost where the next
     # one's 0xA5 follows) are not both intact: the first is the refused case.
     keep = [a + FRAME_SIZE <= b for a, b in itertools.pairwise(offsets)] + [True]
+    keep = [k and not refused(data, f, o) for f, o, k in zip(intact, offsets, keep, strict=True)]
     intact = [f for f, k in zip(intact, keep, strict=True) if k]
     offsets = [o for o, k in zip(offsets, keep, strict=True) if k]
     return data, intact, offsets
+
+
+def refused(data: bytes, frame: Frame, at: int) -> bool:
+    """The parser's rule 5 (module docs) for an intact frame at ``at``: with
+    no sync word right after it, a status frame is refused, and so is a
+    sample frame whose bytes 2..8 with the 2 or 3 bytes before the next sync
+    word (up to 32 bytes on) make another valid frame."""
+    end = at + FRAME_SIZE
+    if end + 2 > len(data) or data[end : end + 2] == SYNC:
+        return False
+    if frame.frame_type == TYPE_STATUS:
+        return True
+    q = data.find(SYNC, end + 1, end + 34)
+    for j in (9, 10):
+        other = data[at + 2 : at + j] + data[q - (FRAME_SIZE - j) : q]
+        valid = q >= 0 and crc8_bitwise(other) == 0 and other[7] | other[8] << 8 <= ADC_MAX_COUNT
+        if valid and other != data[at + 2 : end]:
+            return True
+    return False
 
 
 def expected_crc_errors(data: bytes, offsets: list[int]) -> int:

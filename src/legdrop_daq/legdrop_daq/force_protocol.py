@@ -41,7 +41,12 @@ delivered only if all of these hold:
 4. it continues the stream: its seq and t_us follow the last delivered
    sample (seq + n with t_us + n * 1000 us within 100 us, n up to 30000
    samples); a status frame must repeat a seq at or after the last sample's
-   and be sent at or after its time.
+   and be sent at or after its time;
+5. if no sync word follows it directly (damage or garbage comes next): a
+   status frame is refused (it is only diagnostics); a sample frame is
+   refused if its bytes 2..8 with the 2 or 3 bytes just before the next
+   sync word make another valid frame (the signature of bytes inserted into
+   its value: its own last bytes were pushed along).
 
 A sample frame that passes 1 to 3 but does not continue the stream (the
 first frames, a device that restarted, damage longer than 30 s) is held as
@@ -50,16 +55,17 @@ on two frames that agree with each other.
 
 What remains undetectable: damage confined to a sample's value and CRC
 bytes that CRC-8 misses (four or more flipped bits in the same frame, 1 in
-256 of those patterns; one to three flipped bits are always caught), or a
-byte inserted into the value field that happens to give a valid CRC (1 in
-256) and an in-range value (about 1 in 64). Everything that moves frame
-boundaries or touches seq and t_us is caught by 3 and 4.
+256 of those patterns; one to three flipped bits are always caught), or
+more than 32 bytes inserted into the value field that happen to give a
+valid CRC (1 in 256) and an in-range value (about 1 in 64). Everything that
+moves frame boundaries or touches seq and t_us is caught by 3 and 4.
 
-One case is refused although the frame's bytes may be whole: a frame whose
-CRC byte is 0xA5 and whose next byte is 0x5A (the next frame lost its first
-byte, or this one lost its CRC byte where the next one's 0xA5 follows) is
-byte for byte the same as a frame that lost a value byte, and is not
-delivered.
+Refused although the frame's bytes may be whole (they cannot be told from
+damage): a frame whose CRC byte is 0xA5 and whose next byte is 0x5A (the
+next frame lost its first byte, or this one lost its CRC byte where the
+next one's 0xA5 follows: byte for byte a frame that lost a value byte); a
+status frame not followed by a sync word; a sample frame that rule 5
+refuses (about 1 in 10 000 of the intact frames that garbage follows).
 """
 
 from __future__ import annotations
@@ -114,6 +120,8 @@ MAX_LOCK_GAP_SAMPLES = 64
 #: ring buffer bounds how long after.
 STATUS_MAX_LAG_US = (RING_SIZE + 2) * SAMPLE_PERIOD_US
 _CANDIDATES = 4
+#: How far after a frame the parser looks for a displaced tail (rule 5).
+_MAX_INSERTED = 32
 
 
 class ProtocolError(ValueError):
@@ -352,6 +360,7 @@ class FrameParser:
                 and seq == (anchor[0] + 1) & 0xFFFF
                 and abs(((t_us - anchor[1]) & 0xFFFFFFFF) - SAMPLE_PERIOD_US) <= TIME_TOLERANCE_US
                 and find(SYNC, p + 2, end + 1) < 0
+                and buf[end : end + 2] == SYNC
                 and not self._candidates
             ):
                 # The next sample of a locked stream, nothing inside it: the
@@ -374,6 +383,10 @@ class FrameParser:
             overlap = self._overlapped(p, final)
             if overlap is None:
                 break  # wait for the bytes of the frame that may start inside
+            if not overlap and buf[end : end + 2] != SYNC:
+                overlap = self._unconfirmed(p, frame_type, final)
+                if overlap is None:
+                    break  # wait for the bytes after it
             if overlap:
                 self.rejected += 1
                 self.bytes_skipped += 1
@@ -408,6 +421,28 @@ class FrameParser:
                 ):
                     return True
             q = buf.find(SYNC, q + 1, p + FRAME_SIZE + 1)
+        return False
+
+    def _unconfirmed(self, p: int, frame_type: int, final: bool) -> bool | None:
+        """A frame at p not followed by a sync word: refuse it (True) if it
+        is a status frame, or a sample frame whose first bytes with those
+        just before the next sync word make another valid frame (bytes were
+        inserted into it). None: not known until more bytes come."""
+        buf = self._buf
+        n = len(buf)
+        end = p + FRAME_SIZE
+        if end + 2 > n:
+            return None if not final else False
+        if frame_type == TYPE_STATUS:
+            return True
+        q = buf.find(SYNC, end + 1, end + _MAX_INSERTED + 2)
+        if q < 0:
+            return None if not final and n < end + _MAX_INSERTED + 2 else False
+        own = bytes(buf[p + 2 : end])
+        for j in (9, 10):  # the insertion began at the value's first or second byte
+            other = bytes(buf[p + 2 : p + j]) + bytes(buf[q - (FRAME_SIZE - j) : q])
+            if other != own and crc8(other) == 0 and other[7] | other[8] << 8 <= ADC_MAX_COUNT:
+                return True
         return False
 
     def _judge(self, frame: Frame, offset: int, out: list[Frame]) -> bool:

@@ -37,7 +37,7 @@ class SerialPort(Protocol):
 
 
 class LinkState(enum.Enum):
-    WAITING = "waiting for the port"  # never opened yet
+    WAITING = "not open yet"  # never opened since start
     OPEN = "open"
     LOST = "lost"  # was open, vanished; retrying
     STOPPED = "stopped"
