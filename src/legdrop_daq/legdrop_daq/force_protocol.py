@@ -96,7 +96,7 @@ BITS_PER_BYTE = 10
 SAMPLE_RATE_HZ = 1000
 SAMPLE_PERIOD_US = 1000
 STATUS_PERIOD_US = 1_000_000
-#: Samples the firmware's ring buffer holds (a power of two).
+#: Slots of the firmware's ring buffer (a power of two; it holds one sample fewer).
 RING_SIZE = 64
 SEQ_MODULUS = 1 << 16
 TIME_MODULUS = 1 << 32

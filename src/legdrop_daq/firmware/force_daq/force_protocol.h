@@ -28,7 +28,8 @@
 #define LEGDROP_BAUD 250000UL
 #define LEGDROP_SAMPLE_PERIOD_US 1000UL
 #define LEGDROP_STATUS_PERIOD_US 1000000UL
-/* Samples the ring buffer between the ADC interrupt and loop() holds (a power of two). */
+/* Slots of the ring buffer between the ADC interrupt and loop() (a power of two;
+   one stays empty, so it holds 63 samples: 63 ms of output backlog). */
 #define LEGDROP_RING_SIZE 64
 #define LEGDROP_ADC_MAX 1023
 
