@@ -27,6 +27,7 @@ setup(
             "legdrop-record = legdrop_daq.record:main",
             "legdrop-play = legdrop_daq.play:main",
             "encoder_node = legdrop_daq.encoder_node:main",
+            "force_bridge_node = legdrop_daq.force_bridge_node:main",
         ],
     },
 )
