@@ -14,16 +14,38 @@ order. An index that is not one more than the previous one is reported:
 
 The rate is measured from the stamps, never from arrival times:
 (last index - first index) / (last stamp - first stamp).
+
+:meth:`StreamHealth.update` also says which samples of the batch are new
+(above every index seen before): the stream assembly of the analysis
+(:mod:`legdrop_analysis.stream_assembly`) keeps exactly those, so the monitor
+and the analysis count the same gaps, duplicates and late samples. Each gap is
+logged with the stamps on both sides (``gap_log``, the latest
+``GAP_LOG_LENGTH``), so that the analysis can attach it to the drop it falls
+in.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from legdrop_daq.contract import FLAGS, INDEX, STAMP, BatchStream
+
+#: How many gaps ``StreamHealth.gap_log`` remembers.
+GAP_LOG_LENGTH = 10000
+
+
+@dataclass(frozen=True)
+class Gap:
+    """Samples lost between two received ones: ``missing`` samples between
+    the stamps ``stamp_before`` and ``stamp_after``."""
+
+    stamp_before: float
+    stamp_after: float
+    missing: int
 
 
 @dataclass
@@ -45,13 +67,19 @@ class StreamHealth:
     first_stamp: float | None = None
     last_stamp: float | None = None
     max_stamp_step_s: float = 0.0
+    gap_log: deque[Gap] = field(default_factory=lambda: deque(maxlen=GAP_LOG_LENGTH))
 
-    def update(self, table: np.ndarray) -> None:
-        """Account for one decoded batch (an N x 4 contract table)."""
+    def update(self, table: np.ndarray) -> np.ndarray:
+        """Account for one decoded batch (an N x 4 contract table).
+
+        Returns a boolean mask of the samples that are new: index above every
+        index seen before (in earlier batches and earlier rows). Duplicates
+        and out-of-order samples are False.
+        """
         self.batches += 1
         n = len(table)
         if n == 0:
-            return
+            return np.zeros(0, dtype=bool)
         self.samples += n
         index = table[:, INDEX].astype(np.int64)
         stamps = table[:, STAMP]
@@ -70,8 +98,14 @@ class StreamHealth:
         # Bookkeeping continues from the highest index seen so far.
         previous = np.maximum.accumulate(previous)
         step = index - previous
-        jumps = step[step > 1]
+        gap_rows = np.flatnonzero(step > 1)
+        jumps = step[gap_rows]
         self.gaps += len(jumps)
+        if len(gap_rows):
+            first = stamps[0] if self.last_stamp is None else self.last_stamp
+            before = np.concatenate(([first], stamps[:-1]))
+            for row in gap_rows:
+                self.gap_log.append(Gap(float(before[row]), float(stamps[row]), int(step[row] - 1)))
         self.missing += int((jumps - 1).sum())
         self.duplicates += int((step == 0).sum())
         self.out_of_order += int((step < 0).sum())
@@ -93,6 +127,7 @@ class StreamHealth:
                 count = int(((flags & int(flag)) != 0).sum())
                 if count:
                     self.flag_counts[flag.name] = self.flag_counts.get(flag.name, 0) + count
+        return step > 0
 
     def reject(self, error: Exception | str) -> None:
         """Account for a batch that could not be decoded."""

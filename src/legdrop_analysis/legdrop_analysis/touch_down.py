@@ -1,0 +1,233 @@
+"""Where touch-down and lift-off fall, between the samples.
+
+Touch-down from the 8 kHz position. A damper that acts on impact puts a force
+*step* on the plate at touch-down, and the step falls somewhere between two
+1 kHz force samples; the energy at stake in that one interval is about
+F_step * v_TD * dt (20 N * 1.66 m/s * 1 ms = 33 mJ), so the interval cannot
+be guessed. The hip height is sampled eight times as often and, at
+touch-down, leaves its flight parabola: its acceleration jumps by
+a = F_step / m and then changes smoothly. :func:`locate_onset` fits, around
+the contact the force detected,
+
+    y(t) = p0 + p1 t + p2 t^2 + H(t - T) [ (a/2) (t - T)^2 + (j/6) (t - T)^3 ]
+
+for a grid of candidate times T (linear least squares for p0, p1, p2, a, j
+at each T, with a >= 0 for touch-down), keeps the T of least residual and
+refines it (a finer grid, then a parabola through the three best points).
+The bigger the step, the sharper the kink that locates it, so the method is
+most precise exactly where the energy depends on it. For a spring-only leg
+there is no step (a ~ 0): T is found less precisely, but the force at T is
+zero and the energy error is second order.
+
+Lift-off from the force: with the damper slack, only the spring acts on
+extension and the force returns to zero continuously; with joint friction
+the foot leaves before the compression is back to zero, so lift-off cannot
+be taken from the position alone. :func:`force_zero_crossing` extrapolates
+the last contact samples to zero. The same onset fit, run backwards in time
+from the flight after lift-off, gives the position's view of lift-off, which
+the analysis reports as a check (it is less sharp: the acceleration is
+continuous there).
+
+Plain numpy, no ROS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Time unit of the fits (keeps the normal equations well conditioned).
+_SCALE_S = 1e-3
+
+
+@dataclass(frozen=True)
+class Onset:
+    """Where a motion leaves a free (flight) quadratic.
+
+    - t: the onset time (s, clock of the stamps);
+    - y: height of the flight quadratic at t (m);
+    - v: velocity of the flight quadratic at t (m/s, d height / dt);
+    - accel_flight: acceleration of the flight quadratic (m/s^2);
+    - accel_step: jump of the acceleration at the onset (m/s^2, >= 0 at TD);
+    - rms_m: RMS residual of the fit;
+    - n_samples: samples in the fit window; n_contact: of them after the onset.
+    """
+
+    t: float
+    y: float
+    v: float
+    accel_flight: float
+    accel_step: float
+    rms_m: float
+    n_samples: int
+    n_contact: int
+
+
+class OnsetError(ValueError):
+    """Too few samples around a contact edge to locate it."""
+
+
+def _fit_grid(
+    tau: np.ndarray, y: np.ndarray, grid: np.ndarray, step_positive: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares fits for each candidate onset in ``grid`` (same units as
+    ``tau``); returns (rss per candidate, parameters per candidate (G, 5))."""
+    u = np.clip(tau[None, :] - grid[:, None], 0.0, None)  # (G, n)
+    g, n = u.shape
+    a = np.empty((g, n, 5))
+    a[:, :, 0] = 1.0
+    a[:, :, 1] = tau
+    a[:, :, 2] = tau * tau
+    a[:, :, 3] = 0.5 * u * u
+    a[:, :, 4] = u * u * u / 6.0
+    ata = np.einsum("gni,gnj->gij", a, a)
+    aty = np.einsum("gni,n->gi", a, y)
+    with np.errstate(all="ignore"):
+        p = np.linalg.solve(ata + 1e-300 * np.eye(5), aty[:, :, None])[:, :, 0]
+    if step_positive:
+        negative = p[:, 3] < 0.0
+        if negative.any():
+            # The onset must not lower the acceleration: fit those with a = 0.
+            keep = [0, 1, 2, 4]
+            sub = a[negative][:, :, keep]
+            ata4 = np.einsum("gni,gnj->gij", sub, sub)
+            aty4 = np.einsum("gni,n->gi", sub, y)
+            p4 = np.linalg.solve(ata4, aty4[:, :, None])[:, :, 0]
+            full = np.zeros((len(p4), 5))
+            full[:, keep] = p4
+            p[negative] = full
+    resid = y[None, :] - np.einsum("gni,gi->gn", a, p)
+    rss = np.einsum("gn,gn->g", resid, resid)
+    rss[~np.isfinite(rss)] = np.inf
+    return rss, p
+
+
+def _best(rss: np.ndarray) -> int:
+    k = int(np.argmin(rss))
+    if not np.isfinite(rss[k]):
+        raise OnsetError("no onset candidate could be fitted")
+    return k
+
+
+def locate_onset(
+    t: np.ndarray,
+    y: np.ndarray,
+    t_min: float,
+    t_max: float,
+    *,
+    flight_s: float = 0.010,
+    contact_s: float = 0.002,
+    reverse: bool = False,
+    step_positive: bool = True,
+    min_contact_samples: int = 4,
+    min_flight_samples: int = 8,
+) -> Onset:
+    """The onset time T in [t_min, t_max] where ``y(t)`` leaves a flight quadratic.
+
+    ``t``, ``y``: stamps and heights of the good encoder samples around the
+    edge (at least ``flight_s`` before ``t_min`` and ``contact_s`` after
+    ``t_max``). With ``reverse`` the flight is *after* the onset (lift-off):
+    the fit runs on reversed time. Raises :class:`OnsetError` when there are
+    too few samples on either side.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if t_max < t_min:
+        raise OnsetError(f"empty search interval [{t_min}, {t_max}]")
+    sign = -1.0 if reverse else 1.0
+    # Work on the time axis where the flight comes first.
+    ref = t_max
+    tau_all = sign * (t - ref) / _SCALE_S
+    lo_s, hi_s = sorted((sign * (t_min - ref) / _SCALE_S, sign * (t_max - ref) / _SCALE_S))
+    y0 = y[0] if len(y) else 0.0
+
+    def window(start: float, stop: float) -> tuple[np.ndarray, np.ndarray]:
+        inside = (tau_all >= start) & (tau_all <= stop)
+        return tau_all[inside], y[inside] - y0
+
+    flight = flight_s / _SCALE_S
+    contact = contact_s / _SCALE_S
+
+    def search(tau: np.ndarray, yy: np.ndarray, lo: float, hi: float, step: float) -> float:
+        grid = np.arange(lo, hi + 0.5 * step, step)
+        rss, _ = _fit_grid(tau, yy, grid, step_positive)
+        k = _best(rss)
+        return float(grid[k])
+
+    # Pass 1: one window over the whole search interval.
+    tau, yy = window(lo_s - flight, hi_s + contact)
+    _check_counts(tau, lo_s, hi_s, min_flight_samples, min_contact_samples)
+    first = search(tau, yy, lo_s, hi_s, 0.01)  # 10 us
+    # Pass 2: the window the model is meant for, around the first estimate.
+    tau, yy = window(first - flight, first + contact)
+    _check_counts(tau, first, first, min_flight_samples, min_contact_samples)
+    lo2, hi2 = max(lo_s, first - 0.25), min(hi_s, first + 0.25)
+    second = search(tau, yy, lo2, hi2, 0.005)
+    lo3, hi3 = max(lo_s, second - 0.005), min(hi_s, second + 0.005)
+    grid = np.arange(lo3, hi3 + 0.000125, 0.00025)  # 0.25 us
+    rss, _ = _fit_grid(tau, yy, grid, step_positive)
+    k = _best(rss)
+    best = float(grid[k])
+    if 0 < k < len(grid) - 1 and np.isfinite(rss[k - 1]) and np.isfinite(rss[k + 1]):
+        r0, r1, r2 = rss[k - 1], rss[k], rss[k + 1]
+        curvature = r0 - 2.0 * r1 + r2
+        if curvature > 0:
+            best += 0.5 * (r0 - r2) / curvature * (grid[1] - grid[0])
+    rss1, p = _fit_grid(tau, yy, np.array([best]), step_positive)
+    p = p[0]
+    y_at = y0 + p[0] + p[1] * best + p[2] * best * best
+    slope = (p[1] + 2.0 * p[2] * best) / _SCALE_S  # d y / d tau_seconds
+    return Onset(
+        t=ref + sign * best * _SCALE_S,
+        y=float(y_at),
+        v=float(sign * slope),
+        accel_flight=float(2.0 * p[2] / _SCALE_S**2),
+        accel_step=float(p[3] / _SCALE_S**2),
+        rms_m=float(np.sqrt(rss1[0] / len(tau))),
+        n_samples=len(tau),
+        n_contact=int((tau > best).sum()),
+    )
+
+
+def _check_counts(tau: np.ndarray, lo: float, hi: float, min_flight: int, min_contact: int) -> None:
+    before = int((tau < lo).sum())
+    after = int((tau > hi).sum())
+    if before < min_flight or after < min_contact:
+        raise OnsetError(
+            f"too few position samples around the contact edge ({before} before,"
+            f" {after} after; need {min_flight} and {min_contact})"
+        )
+
+
+def force_zero_crossing(t: np.ndarray, f: np.ndarray, n_fit: int = 3) -> float:
+    """Time where the straight line through the last ``n_fit`` samples of a
+    falling force reaches zero (least squares).
+
+    ``t``, ``f``: the last contact samples, in time order. If the line does
+    not fall (noise at a flat end), the time of the last sample is returned.
+    """
+    t = np.asarray(t, dtype=np.float64)[-n_fit:]
+    f = np.asarray(f, dtype=np.float64)[-n_fit:]
+    if len(t) == 0:
+        raise OnsetError("no contact force samples to extrapolate lift-off from")
+    if len(t) == 1:
+        return float(t[0])
+    tm = t - t[-1]
+    slope, intercept = np.polyfit(tm, f, 1)
+    if slope >= 0.0:
+        return float(t[-1])
+    return float(t[-1] - intercept / slope)
+
+
+def extrapolate_start(t: np.ndarray, f: np.ndarray, t0: float, n_fit: int = 3) -> float:
+    """Value at ``t0`` of the straight line through the first ``n_fit``
+    samples (least squares): the right limit of the force at touch-down."""
+    t = np.asarray(t, dtype=np.float64)[:n_fit]
+    f = np.asarray(f, dtype=np.float64)[:n_fit]
+    if len(t) == 0:
+        raise OnsetError("no contact force samples to extrapolate touch-down from")
+    if len(t) == 1:
+        return float(f[0])
+    _, intercept = np.polyfit(t - t0, f, 1)
+    return float(intercept)

@@ -1,0 +1,201 @@
+"""Work-loop energies of one contact (DESIGN.md 2).
+
+Sign conventions (README.md, "Analysis"):
+
+- compression c(t) = y_TD - y(t): hip height at touch-down minus hip height,
+  positive when the leg is shorter than at touch-down;
+- E_effective = integral of F dc from touch-down to lift-off, the area the
+  loop encloses; positive when the leg lost energy (loading positive);
+- E_loading = integral of F dc from touch-down to mid-stance (> 0);
+- E_return = -(integral of F dc from mid-stance to lift-off), the energy the
+  spring gave back, reported as a positive number, so that
+  E_effective = E_loading - E_return.
+
+Time base: the filtered position and the filtered force are each a
+piecewise-linear function of their own stamps. The loop is evaluated on the
+union of the encoder stamps, the force stamps inside the contact and the
+exact end points t_TD and t_LO: c is interpolated at the force stamps and F
+at the encoder stamps. The integral is then the exact integral of F dc of the
+two piecewise-linear signals (trapezoids between merged knots).
+
+End points: c(t_TD) = 0 by definition, and the force at t_TD is its right
+limit, extrapolated back from the first contact samples (a damper's step is
+not averaged with the zero before it). At lift-off the force is zero and c
+is extrapolated from the last contact position samples (less than one
+encoder period away).
+
+Each side of touch-down and lift-off is filtered on its own
+(:func:`legdrop_analysis.filters.moving_average`): only samples inside the
+contact enter the contact's filter.
+
+Plain numpy, no ROS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from legdrop_analysis.filters import moving_average
+from legdrop_analysis.touch_down import extrapolate_start
+
+G = 9.81
+
+
+class WorkLoopError(ValueError):
+    """A contact that does not hold enough samples for a work loop."""
+
+
+@dataclass
+class WorkLoop:
+    """One contact's work loop and its figures.
+
+    Arrays on the merged time base: ``t`` (stamps), ``compression_m``,
+    ``force_n``. ``lifted_off`` False means the loop ends at ``t[-1]``
+    without lift-off (then e_effective_j and e_return_j are None).
+    """
+
+    t: np.ndarray
+    compression_m: np.ndarray
+    force_n: np.ndarray
+    t_touch_down: float
+    t_mid_stance: float
+    t_end: float
+    lifted_off: bool
+    e_loading_j: float
+    e_effective_j: float | None
+    e_return_j: float | None
+    max_compression_m: float
+    compression_end_m: float
+    peak_force_n: float
+    t_peak_force: float
+    impulse_ns: float
+    force_touch_down_n: float
+
+    def table(self) -> np.ndarray:
+        """The M x 2 table of legdrop/work_loop: compression_m, force_n."""
+        return np.column_stack((self.compression_m, self.force_n))
+
+
+def integrate_f_dc(compression: np.ndarray, force: np.ndarray) -> np.ndarray:
+    """Cumulative integral of F dc with trapezoids (first value 0)."""
+    c = np.asarray(compression, dtype=np.float64)
+    f = np.asarray(force, dtype=np.float64)
+    out = np.zeros(len(c))
+    if len(c) > 1:
+        out[1:] = np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(c))
+    return out
+
+
+def loop_area(compression: np.ndarray, force: np.ndarray) -> float:
+    """Integral of F dc along the given path (trapezoids)."""
+    c = np.asarray(compression, dtype=np.float64)
+    f = np.asarray(force, dtype=np.float64)
+    if len(c) < 2:
+        return 0.0
+    return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(c)))
+
+
+def compute_work_loop(
+    t_enc: np.ndarray,
+    y_enc: np.ndarray,
+    t_force: np.ndarray,
+    f_force: np.ndarray,
+    *,
+    t_touch_down: float,
+    y_touch_down: float,
+    t_end: float,
+    lifted_off: bool,
+    encoder_span: int,
+    force_span: int,
+    n_extrapolate: int = 3,
+) -> WorkLoop:
+    """The work loop of a contact from touch-down to ``t_end``.
+
+    ``t_enc, y_enc`` and ``t_force, f_force``: raw good samples (any window
+    that covers the contact; samples outside (t_TD, t_end) are ignored).
+    ``t_end`` is the lift-off time when ``lifted_off``, else the end of the
+    part of the contact to analyse (no lift-off).
+    """
+    t_enc = np.asarray(t_enc, dtype=np.float64)
+    y_enc = np.asarray(y_enc, dtype=np.float64)
+    t_force = np.asarray(t_force, dtype=np.float64)
+    f_force = np.asarray(f_force, dtype=np.float64)
+    if not t_end > t_touch_down:
+        raise WorkLoopError(f"contact ends ({t_end}) before it starts ({t_touch_down})")
+    inside_e = (t_enc > t_touch_down) & (t_enc < t_end)
+    inside_f = (t_force > t_touch_down) & (t_force < t_end)
+    te, ye = t_enc[inside_e], y_enc[inside_e]
+    tf, ff = t_force[inside_f], f_force[inside_f]
+    if len(te) < 2:
+        raise WorkLoopError(f"only {len(te)} position sample(s) inside the contact")
+    if len(tf) < 1:
+        raise WorkLoopError("no force sample inside the contact")
+
+    ce = y_touch_down - moving_average(ye, encoder_span)
+    fs = moving_average(ff, force_span)
+    f_td = extrapolate_start(tf, fs, t_touch_down, n_extrapolate)
+
+    # c at t_end: straight line through the last two position samples.
+    slope_end = (ce[-1] - ce[-2]) / (te[-1] - te[-2])
+    c_end = float(ce[-1] + slope_end * (t_end - te[-1]))
+    if lifted_off:
+        f_end = 0.0
+    else:
+        f_end = (
+            float(fs[-1])
+            if len(fs) == 1
+            else float(fs[-1] + (fs[-1] - fs[-2]) / (tf[-1] - tf[-2]) * (t_end - tf[-1]))
+        )
+
+    # Knots of each signal, including the end points.
+    ct = np.concatenate(([t_touch_down], te, [t_end]))
+    cv = np.concatenate(([0.0], ce, [c_end]))
+    ft = np.concatenate(([t_touch_down], tf, [t_end]))
+    fv = np.concatenate(([f_td], fs, [f_end]))
+    # Merged time base (stamps of both streams are distinct in practice;
+    # np.union1d also removes exact coincidences).
+    t = np.union1d(ct, ft)
+    c = np.interp(t, ct, cv)
+    f = np.interp(t, ft, fv)
+
+    work = integrate_f_dc(c, f)
+    k_ms = int(np.argmax(c))
+    e_loading = float(work[k_ms])
+    t_ms = float(t[k_ms])
+    max_c = float(c[k_ms])
+    if 0 < k_ms < len(t) - 1:
+        # Refine the maximum with a parabola through three knots.
+        t3, c3 = t[k_ms - 1 : k_ms + 2], c[k_ms - 1 : k_ms + 2]
+        coeff = np.polyfit(t3 - t3[1], c3, 2)
+        if coeff[0] < 0:
+            tv = -coeff[1] / (2 * coeff[0])
+            if abs(tv) <= max(t3[2] - t3[1], t3[1] - t3[0]):
+                t_ms = float(t3[1] + tv)
+                max_c = float(np.polyval(coeff, tv))
+    if lifted_off:
+        e_eff: float | None = float(work[-1])
+        e_ret: float | None = float(e_loading - work[-1])
+    else:
+        e_eff = e_ret = None
+    k_pk = int(np.argmax(f))
+    impulse = float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(t)))
+    return WorkLoop(
+        t=t,
+        compression_m=c,
+        force_n=f,
+        t_touch_down=float(t_touch_down),
+        t_mid_stance=t_ms,
+        t_end=float(t_end),
+        lifted_off=lifted_off,
+        e_loading_j=e_loading,
+        e_effective_j=e_eff,
+        e_return_j=e_ret,
+        max_compression_m=max_c,
+        compression_end_m=c_end,
+        peak_force_n=float(f[k_pk]),
+        t_peak_force=float(t[k_pk]),
+        impulse_ns=impulse,
+        force_touch_down_n=f_td,
+    )
