@@ -351,3 +351,78 @@ def feed(analyser, encoder: np.ndarray, force: np.ndarray, *, period_s: float = 
             results += analyser.add_force(frc[i])
     results += analyser.finish()
     return results
+
+
+def slow_press_sequence(
+    leg: Leg,
+    *,
+    presses: int = 1,
+    depth: float = 0.025,
+    speed: float = 0.03,
+    hold_s: float = 0.3,
+    above: float = 0.005,
+    t0: float = 0.0,
+) -> Sequence:
+    """Slow drops: a hand lowers the leg at ``speed`` until touch-down, keeps
+    pressing at that speed to compression ``depth``, lets it up at the same
+    speed until the force is zero (c = F0 / k), then lifts it away. The hand
+    takes up whatever the leg does not, so c(t) is imposed and the GRF is
+    the leg's: k c + d c' + F0 loading, k c - F0 unloading. Truth energies
+    are closed form integrals of those lines."""
+    seq = Sequence()
+    t = t0
+    y_top = L0 + above
+    u = speed
+    for n in range(presses):
+        seq.pieces.append((t, t + hold_s, lambda tt, y=y_top: (np.full(len(tt), y), 0 * tt)))
+        t += hold_s
+        t_td = t + above / u
+        t_ms = t_td + depth / u
+        c_lo = leg.f0 / leg.k
+        t_lo = t_ms + (depth - c_lo) / u
+        t_away = t_lo + (above + c_lo) / u
+
+        def motion(tt, td=t_td, ms=t_ms, t_lo_=t_lo):
+            c = np.where(tt < ms, u * (tt - td), depth - u * (tt - ms))
+            f = np.where(
+                tt < td, 0.0,
+                np.where(tt < ms, leg.k * c + leg.d * u + leg.f0, leg.k * c - leg.f0),
+            )  # fmt: skip
+            f = np.where(tt >= t_lo_, 0.0, f)
+            return L0 - c, np.maximum(f, 0.0) * (tt >= td)
+
+        seq.pieces.append((t, t_away, motion))
+        k, d, f0 = leg.k, leg.d, leg.f0
+        e_load = 0.5 * k * depth**2 + (d * u + f0) * depth
+        e_return = 0.5 * k * (depth**2 - c_lo**2) - f0 * (depth - c_lo)
+        seq.truths.append(
+            ContactTruth(
+                t_td,
+                t_ms,
+                t_lo,
+                u,
+                u,
+                depth,
+                c_lo,
+                e_load - e_return,
+                e_load,
+                k * depth + d * u + f0,
+                math.nan,
+                True,
+                0,
+                n + 1,
+            )
+        )
+        t = t_away
+    seq.pieces.append((t, t + hold_s, lambda tt, y=y_top: (np.full(len(tt), y), 0 * tt)))
+    seq.t_end = t + hold_s
+    return seq
+
+
+def slow_cut_truth(leg: Leg, c_star: float, speed: float) -> float:
+    """Loop area of a slow press cut at c_star (loading 0 -> c*, unloading c* -> c_lo)."""
+    k, d, f0 = leg.k, leg.d, leg.f0
+    c_lo = f0 / k
+    load = 0.5 * k * c_star**2 + (d * speed + f0) * c_star
+    unload = 0.5 * k * (c_star**2 - c_lo**2) - f0 * (c_star - c_lo)
+    return load - unload

@@ -165,15 +165,8 @@ def compute_work_loop(
     e_loading = float(work[k_ms])
     t_ms = float(t[k_ms])
     max_c = float(c[k_ms])
-    if 0 < k_ms < len(t) - 1:
-        # Refine the maximum with a parabola through three knots.
-        t3, c3 = t[k_ms - 1 : k_ms + 2], c[k_ms - 1 : k_ms + 2]
-        coeff = np.polyfit(t3 - t3[1], c3, 2)
-        if coeff[0] < 0:
-            tv = -coeff[1] / (2 * coeff[0])
-            if abs(tv) <= max(t3[2] - t3[1], t3[1] - t3[0]):
-                t_ms = float(t3[1] + tv)
-                max_c = float(np.polyval(coeff, tv))
+    # (the knots are 125 us apart at most: the sample maximum is within
+    # 0.1 um of the true one at the bench's accelerations)
     if lifted_off:
         e_eff: float | None = float(work[-1])
         e_ret: float | None = float(e_loading - work[-1])
