@@ -23,6 +23,7 @@ ROSDEP_KEYS = {
     "serial": "python3-serial",
     "yaml": "python3-yaml",
     "matplotlib": "python3-matplotlib",
+    "rosbags": "python3-rosbags-pip",
 }
 ROS_PACKAGES = {
     "rclpy", "rcl_interfaces", "std_msgs", "sensor_msgs", "geometry_msgs",

@@ -24,6 +24,8 @@ setup(
     entry_points={
         "console_scripts": [
             "stream_monitor_node = legdrop_analysis.stream_monitor_node:main",
+            "analysis_node = legdrop_analysis.analysis_node:main",
+            "legdrop-analyze = legdrop_analysis.analyze:main",
         ],
     },
 )

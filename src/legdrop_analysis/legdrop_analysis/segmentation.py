@@ -176,7 +176,7 @@ class DropResult:
 
     def as_dict(self) -> dict[str, Any]:
         """The figures plus level and message, JSON-ready."""
-        out = {key: self.figures.get(key) for key in FIGURE_KEYS}
+        out = {key: _plain(self.figures.get(key)) for key in FIGURE_KEYS}
         out["level"] = "WARN" if self.level == WARN else "OK"
         out["message"] = self.message
         return out
@@ -670,6 +670,17 @@ class DropAnalyser:
             }
         )
         return fig
+
+
+def _plain(value: Any) -> Any:
+    """JSON-ready: numpy scalars as Python numbers, NaN and inf as None."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
 
 
 def _interp_with_slope(t: np.ndarray, y: np.ndarray, at: float) -> tuple[float, float]:
