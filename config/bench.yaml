@@ -3,9 +3,9 @@
 #   ros2 run legdrop_daq condition_node --ros-args --params-file config/bench.yaml
 #
 # Each section is read by the node of that name; a node ignores the other
-# sections. The encoder, force bridge and analysis nodes arrive with their
-# issues (5, 6, 4); their sections below hold the bench's figures already,
-# under the parameter names those issues give.
+# sections. The encoder and force bridge nodes arrive with their issues
+# (5, 6); their sections below hold the bench's figures already, under the
+# parameter names those issues give.
 
 # The condition of the drops that follow (legdrop/condition). Change it
 # between trials: ros2 param set /condition_node drop slow
@@ -42,10 +42,23 @@ force_bridge_node:
     # The calibration of your force sensor (newtons per volt, zero) comes
     # from your own calibration; it is not a figure of the design.
 
-# Drop segmentation and work loops (DESIGN.md 2).
+# Drop segmentation and work loops (DESIGN.md 2). Every parameter can be
+# changed at run time: ros2 param set /analysis_node force_span_samples 5
 analysis_node:
   ros__parameters:
-    mass_kg: 0.408
-    # The original study's moving-average spans, in samples.
-    encoder_span_samples: 35  # 4.4 ms at 8 kHz
-    force_span_samples: 200   # 200 ms at 1 kHz
+    mass_kg: 0.408            # body mass until legdrop/condition gives one
+    # Moving-average spans in samples (README.md, "Analysis": how they were
+    # chosen and the bias of the original study's 35 / 200, which
+    # filter_preset: study selects).
+    filter_preset: ""         # "" = the spans below; "study" or "default"
+    encoder_span_samples: 9   # 1.1 ms at 8 kHz
+    force_span_samples: 1     # no smoothing: the integral averages the noise
+    contact_threshold_n: 0.0  # 0 = max(0.1 body weight, 6 x force noise RMS)
+    min_contact_s: 0.005      # shorter contacts are chatter
+    min_flight_s: 0.005       # shorter dips do not end a contact
+    slow_speed_mps: 0.3       # slower touch-downs are slow drops
+    rest_s: 0.5               # at rest this long in contact: no lift-off
+    max_contact_s: 10.0
+    setup: ""                 # "" = from legdrop/condition
+    orifice: ""
+    mode: ""                  # "" = from the touch-down speed

@@ -2,9 +2,8 @@
 #
 #   ros2 run legdrop_daq condition_node --ros-args --params-file config/sim.yaml
 #
-# Each section is read by the node of that name. The sim and analysis nodes
-# arrive with their issues (3, 4); their sections hold the model's figures
-# already.
+# Each section is read by the node of that name. The sim node arrives with
+# its issue (3); its section holds the model's figures already.
 
 condition_node:
   ros__parameters:
@@ -41,5 +40,7 @@ sim_node:
 analysis_node:
   ros__parameters:
     mass_kg: 0.408
-    encoder_span_samples: 35
-    force_span_samples: 200
+    filter_preset: ""         # "" = the spans below; "study" = 35 / 200
+    encoder_span_samples: 9
+    force_span_samples: 1
+    contact_threshold_n: 0.0  # automatic

@@ -306,11 +306,15 @@ def sample(seq: Sequence, sensors: Sensors, rng: np.random.Generator | None = No
     rng = rng or np.random.default_rng(0)
     tables = []
     for rate, phase, noise, lsb, which in (
-        (sensors.encoder_rate, sensors.encoder_phase_s, sensors.encoder_noise_m,
-         sensors.encoder_lsb_m, 0),
-        (sensors.force_rate, sensors.force_phase_s, sensors.force_noise_n,
-         sensors.force_lsb_n, 1),
-    ):  # fmt: skip
+        (
+            sensors.encoder_rate,
+            sensors.encoder_phase_s,
+            sensors.encoder_noise_m,
+            sensors.encoder_lsb_m,
+            0,
+        ),
+        (sensors.force_rate, sensors.force_phase_s, sensors.force_noise_n, sensors.force_lsb_n, 1),
+    ):
         first = seq.pieces[0][0]
         n = int((seq.t_end - first - phase) * rate)
         index = np.arange(n)
@@ -385,9 +389,10 @@ def slow_press_sequence(
         def motion(tt, td=t_td, ms=t_ms, t_lo_=t_lo):
             c = np.where(tt < ms, u * (tt - td), depth - u * (tt - ms))
             f = np.where(
-                tt < td, 0.0,
+                tt < td,
+                0.0,
                 np.where(tt < ms, leg.k * c + leg.d * u + leg.f0, leg.k * c - leg.f0),
-            )  # fmt: skip
+            )
             f = np.where(tt >= t_lo_, 0.0, f)
             return L0 - c, np.maximum(f, 0.0) * (tt >= td)
 

@@ -36,7 +36,7 @@ def write_bag(
     messages = []
     for stream, table, rate in ((ENCODER, encoder, 8000.0), (FORCE, force, 1000.0)):
         for batch in batches(table, rate, period_s):
-            messages.append((int(round(batch[-1, 1] * 1e9)), stream, batch))
+            messages.append((round(batch[-1, 1] * 1e9), stream, batch))
     messages.sort(key=lambda m: (m[0], m[1].name))
     with Writer(path, version=9, storage_plugin=plugin) as writer:
         conns = {
@@ -55,7 +55,8 @@ def write_bag(
         for stamp, stream, batch in messages:
             msg = stream.to_rosbags(batch, store)
             writer.write(
-                conns[stream.name], stamp,
+                conns[stream.name],
+                stamp,
                 store.serialize_cdr(msg, "std_msgs/msg/Float64MultiArray"),
-            )  # fmt: skip
+            )
     return path

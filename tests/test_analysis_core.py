@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 from analytic_drops import (
-    G,
     L0,
+    G,
     Leg,
     Sensors,
     drop_sequence,
@@ -153,9 +151,17 @@ def test_rectangular_loop_with_a_step_anywhere_between_force_samples_gives_its_a
     exact = (f1 - f2) * cmax  # 0.3 J
     for spans in ((1, 1), (9, 3)):
         loop = compute_work_loop(
-            te, ye, tf, ff, t_touch_down=0.0, y_touch_down=L0, t_end=t_end, lifted_off=True,
-            encoder_span=spans[0], force_span=spans[1],
-        )  # fmt: skip
+            te,
+            ye,
+            tf,
+            ff,
+            t_touch_down=0.0,
+            y_touch_down=L0,
+            t_end=t_end,
+            lifted_off=True,
+            encoder_span=spans[0],
+            force_span=spans[1],
+        )
         assert loop.e_effective_j == pytest.approx(exact, abs=1e-9)
         assert loop.e_loading_j == pytest.approx(f1 * cmax, abs=1e-6)
         assert loop.e_return_j == pytest.approx(f2 * cmax, abs=1e-6)
@@ -187,9 +193,17 @@ def test_triangular_loop_gives_its_area():
     # sampled at their corners are reconstructed exactly
     te, ye, tf, ff = _loop_samples(c, f, t3, 0.0, 0.0)
     loop = compute_work_loop(
-        te, ye, tf, ff, t_touch_down=0.0, y_touch_down=L0, t_end=t3, lifted_off=True,
-        encoder_span=1, force_span=1,
-    )  # fmt: skip
+        te,
+        ye,
+        tf,
+        ff,
+        t_touch_down=0.0,
+        y_touch_down=L0,
+        t_end=t3,
+        lifted_off=True,
+        encoder_span=1,
+        force_span=1,
+    )
     assert loop.e_effective_j == pytest.approx(0.5 * c_lo * k_lin * cmax, abs=1e-9)
     assert loop.max_compression_m == pytest.approx(cmax, abs=1e-9)
     assert loop.compression_end_m == pytest.approx(c_lo, abs=1e-9)
@@ -198,7 +212,7 @@ def test_triangular_loop_gives_its_area():
 def _analyse(leg, sensors=NOISE_FREE, seed=1, settings=None, slow=False, **seq_kw):
     seq = slow_press_sequence(leg, **seq_kw) if slow else drop_sequence(leg, **seq_kw)
     rng = np.random.default_rng(seed)
-    s = Sensors(**{**sensors.__dict__})
+    s = Sensors(**sensors.__dict__)
     s.encoder_phase_s = rng.uniform(0, 1 / 8000)
     s.force_phase_s = rng.uniform(0, 1e-3)
     encoder, force = sample(seq, s, rng)
@@ -256,7 +270,7 @@ def test_energies_with_sensor_noise_and_quantisation_stay_within_one_percent():
 
 def test_results_do_not_depend_on_batch_boundaries_or_interleaving():
     leg = Leg(k=2000.0, d=10.0, f0=1.5)
-    seq, reference, _, (encoder, force) = _analyse(leg, sensors=Sensors(), drops=2, bounces=1)
+    _, reference, _, (encoder, force) = _analyse(leg, sensors=Sensors(), drops=2, bounces=1)
     for period in (0.003, 0.05):
         other = feed(DropAnalyser(AnalysisSettings()), encoder, force, period_s=period)
         assert [r.as_dict() for r in other] == [r.as_dict() for r in reference]
@@ -334,7 +348,7 @@ def test_gaps_duplicates_and_flagged_samples_are_counted_and_attached_to_the_dro
 
 def test_a_jump_back_in_time_resets_the_analysis_with_a_note():
     leg = Leg(k=2000.0, d=10.0, f0=1.5)
-    seq, first, _, (encoder, force) = _analyse(leg, drops=1, bounces=0)
+    _, _, _, (encoder, force) = _analyse(leg, drops=1, bounces=0)
     analyser = DropAnalyser(AnalysisSettings())
     results = feed(analyser, encoder, force)
     results2 = feed(analyser, encoder, force)  # a looped replay
@@ -350,8 +364,9 @@ def test_setup_comes_from_the_condition_unless_a_setting_overrides_it():
     seq = drop_sequence(leg, drops=1, bounces=0)
     encoder, force = sample(seq, NOISE_FREE)
     analyser = DropAnalyser(AnalysisSettings())
-    analyser.set_condition(Condition(setup="hydraulic_1214H", drop="free", mass_kg=0.5,
-                                     height_m=0.14, orifice="2"))  # fmt: skip
+    analyser.set_condition(
+        Condition(setup="hydraulic_1214H", drop="free", mass_kg=0.5, height_m=0.14, orifice="2")
+    )
     r = feed(analyser, encoder, force)[0].as_dict()
     assert (r["setup"], r["orifice"], r["mass_kg"]) == ("hydraulic_1214H", "2", 0.5)
     assert r["peak_force_bw"] == pytest.approx(r["peak_force_n"] / (0.5 * G))
@@ -392,10 +407,19 @@ def test_composition_recovers_friction_and_viscous_losses_of_closed_form_drops()
     truths = {}
     for name, leg in (("spring_only", spring), ("hydraulic", damper)):
         settings = AnalysisSettings(setup=name)
-        free_seq, free, _, _ = _analyse(leg, sensors=Sensors(), drops=3, bounces=0,
-                                        settings=settings)  # fmt: skip
-        _, slow, _, _ = _analyse(leg, sensors=Sensors(), slow=True, presses=2, depth=0.03,
-                                 speed=speed, settings=settings, seed=2)  # fmt: skip
+        free_seq, free, _, _ = _analyse(
+            leg, sensors=Sensors(), drops=3, bounces=0, settings=settings
+        )
+        _, slow, _, _ = _analyse(
+            leg,
+            sensors=Sensors(),
+            slow=True,
+            presses=2,
+            depth=0.03,
+            speed=speed,
+            settings=settings,
+            seed=2,
+        )
         assert [r.figures["mode"] for r in free + slow] == ["free"] * 3 + ["slow"] * 2
         results += free + slow
         truths[name] = free_seq.truths[0]
@@ -442,8 +466,9 @@ def test_envelope_of_shifted_curves_has_their_mean_and_spread():
 
 
 def test_loop_and_time_envelopes_of_repeated_drops():
-    _, results, _, _ = _analyse(Leg(k=2000.0, d=10.0, f0=1.5), sensors=Sensors(), drops=3,
-                                bounces=0)  # fmt: skip
+    _, results, _, _ = _analyse(
+        Leg(k=2000.0, d=10.0, f0=1.5), sensors=Sensors(), drops=3, bounces=0
+    )
     loops = [r.loop for r in results]
     loading, unloading = loop_envelope(loops)
     assert loading.n == 3 and loading.grid[0] == pytest.approx(0.0, abs=1e-4)
@@ -474,9 +499,17 @@ def test_damper_rate_is_recovered_on_the_settling_slope():
     t_end = t_peak + 3 * tau
     te, ye, tf, ff = _loop_samples(c_of_t, f_of_t, t_end, 0.0, 0.0004)
     loop = compute_work_loop(
-        te, ye, tf, ff, t_touch_down=0.0, y_touch_down=L0, t_end=t_end, lifted_off=False,
-        encoder_span=1, force_span=1,
-    )  # fmt: skip
+        te,
+        ye,
+        tf,
+        ff,
+        t_touch_down=0.0,
+        y_touch_down=L0,
+        t_end=t_end,
+        lifted_off=False,
+        encoder_span=1,
+        force_span=1,
+    )
     fit = fit_damper(loop)
     assert fit.rate_nspm == pytest.approx(b, rel=0.01)
     assert fit.offset_n == pytest.approx(f_c, abs=0.2)

@@ -33,8 +33,12 @@ def drops_bag(tmp_path_factory):
 def analyze(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [str(BIN / "legdrop-analyze"), *args],
-        capture_output=True, text=True, env=dict(os.environ), timeout=120,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        env=dict(os.environ),
+        timeout=120,
+        check=False,
+    )
 
 
 def test_json_has_one_entry_per_contact_with_the_figures_of_the_issue(drops_bag):
@@ -46,10 +50,23 @@ def test_json_has_one_entry_per_contact_with_the_figures_of_the_issue(drops_bag)
     drops = out["drops"]
     assert [(d["index"], d["bounce"]) for d in drops] == [(1, 0), (1, 1), (2, 0), (2, 1)]
     keys = {
-        "index", "setup", "mode", "lifted_off", "e_effective_j", "e_loading_j", "e_return_j",
-        "max_compression_m", "peak_force_n", "peak_force_bw", "contact_time_s",
-        "touch_down_speed_mps", "t_touch_down_s", "bounce", "impulse_ns", "peak_force_time_s",
-    }  # fmt: skip
+        "index",
+        "setup",
+        "mode",
+        "lifted_off",
+        "e_effective_j",
+        "e_loading_j",
+        "e_return_j",
+        "max_compression_m",
+        "peak_force_n",
+        "peak_force_bw",
+        "contact_time_s",
+        "touch_down_speed_mps",
+        "t_touch_down_s",
+        "bounce",
+        "impulse_ns",
+        "peak_force_time_s",
+    }
     for d, truth in zip(drops, seq.truths, strict=True):
         assert keys <= set(d)
         assert d["setup"] == "hydraulic" and d["mode"] == "free"
@@ -97,8 +114,10 @@ def test_namespaced_topics_are_analysed_per_bench(tmp_path):
 
 def test_composition_over_several_bags(tmp_path):
     bags = []
-    for name, leg, cond in (("so", Leg(k=2000.0, f0=1.5), SPRING),
-                            ("hy", Leg(k=2000.0, d=10.0, f0=1.5), HYDRAULIC)):  # fmt: skip
+    for name, leg, cond in (
+        ("so", Leg(k=2000.0, f0=1.5), SPRING),
+        ("hy", Leg(k=2000.0, d=10.0, f0=1.5), HYDRAULIC),
+    ):
         enc, frc = sample(drop_sequence(leg, drops=2, bounces=0), Sensors())
         bags.append(write_bag(tmp_path / f"{name}_free", enc, frc, condition=cond))
         slow = Condition(setup=cond.setup, drop="slow", mass_kg=0.408)
@@ -147,8 +166,9 @@ def test_bag_without_legdrop_topics_or_with_wrong_types(tmp_path, capsys):
     store = typestore()
     path = tmp_path / "other"
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        conn = writer.add_connection("/legdrop/encoder/samples", "std_msgs/msg/String",
-                                     typestore=store)  # fmt: skip
+        conn = writer.add_connection(
+            "/legdrop/encoder/samples", "std_msgs/msg/String", typestore=store
+        )
         msg = store.types["std_msgs/msg/String"](data="x")
         writer.write(conn, 1, store.serialize_cdr(msg, "std_msgs/msg/String"))
         conn = writer.add_connection("/chatter", "std_msgs/msg/String", typestore=store)
@@ -172,10 +192,12 @@ def test_malformed_batches_are_left_out_and_reported(tmp_path, capsys):
     bad_path = tmp_path / "bad"
     from rosbags.highlevel import AnyReader
 
-    with AnyReader([path]) as reader, Writer(bad_path, version=9,
-                                             storage_plugin=StoragePlugin.MCAP) as writer:  # fmt: skip
-        conns = {c.topic: writer.add_connection(c.topic, c.msgtype, typestore=store)
-                 for c in reader.connections}  # fmt: skip
+    writer_bag = Writer(bad_path, version=9, storage_plugin=StoragePlugin.MCAP)
+    with AnyReader([path]) as reader, writer_bag as writer:
+        conns = {
+            c.topic: writer.add_connection(c.topic, c.msgtype, typestore=store)
+            for c in reader.connections
+        }
         for i, (c, t, raw) in enumerate(reader.messages()):
             writer.write(conns[c.topic], t, raw)
             if c.topic.endswith("force/samples") and i in (50, 51):

@@ -59,10 +59,23 @@ def test_sim_leg_parameters_give_the_design_rest_length_and_energy():
     assert e_t0 == pytest.approx(0.560, abs=0.001)  # 560 mJ, DESIGN.md 2
 
 
-def test_study_filter_spans_are_in_both_files():
+def test_analysis_sections_hold_the_analysis_defaults_and_parameter_names():
+    from legdrop_analysis.analysis_node import _PARAMETERS, settings_from_parameters
+    from legdrop_analysis.filters import DEFAULT, STUDY
+
     for path in FILES:
         analysis = sections(path)["analysis_node"]
-        assert (analysis["encoder_span_samples"], analysis["force_span_samples"]) == (35, 200)
+        assert set(analysis) <= set(_PARAMETERS), f"{path.name}: unknown analysis parameter"
+        spans = (analysis["encoder_span_samples"], analysis["force_span_samples"])
+        assert spans == (DEFAULT.encoder, DEFAULT.force)
+        values = {name: default for name, (default, _, _) in _PARAMETERS.items()}
+        values.update(analysis)
+        settings = settings_from_parameters(values)
+        assert settings.mass_kg == 0.408
+        # the study preset is one parameter away
+        values["filter_preset"] = "study"
+        study = settings_from_parameters(values)
+        assert (study.encoder_span, study.force_span) == (STUDY.encoder, STUDY.force) == (35, 200)
 
 
 def test_condition_node_reads_the_bench_file(make_node, spin, launch):

@@ -38,6 +38,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
@@ -107,7 +108,7 @@ def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"parameter {name} must be a whole number, got {value!r}")
         else:
-            value = check_float(name, value, minimum=0.0)
+            value = check_float(name, value, minimum=0.0, positive=name == "mass_kg")
         if field is not None:
             fields[field] = value
     settings = AnalysisSettings(**fields)
@@ -179,7 +180,8 @@ class AnalysisNode(Node):
         self._report_timer = self.create_timer(
             float(self.get_parameter("report_period_s").value), self._report
         )
-        self.create_timer(0.05, self._check_idle)
+        # Wall time: under use_sim_time the clock stops with the replay.
+        self.create_timer(0.05, self._check_idle, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"analysing drops: spans {settings.encoder_span}/{settings.force_span} samples,"
             f" contact threshold "
@@ -255,12 +257,13 @@ class AnalysisNode(Node):
             f = result.as_dict()
             energy = f["e_effective_j"]
             self.get_logger().info(
-                f"drop {result.index}" + (f" bounce {result.bounce}" if result.bounce else "")
+                f"drop {result.index}"
+                + (f" bounce {result.bounce}" if result.bounce else "")
                 + f" ({f['setup'] or '-'}, {f['mode']}): "
                 + (f"E_effective {energy * 1e3:.2f} mJ" if energy is not None else "no lift-off")
                 + (f", E_loading {f['e_loading_j'] * 1e3:.2f} mJ" if f["e_loading_j"] else "")
                 + (f" [{result.message}]" if result.level == WARN else "")
-            )  # fmt: skip
+            )
 
     # ----------------------------------------------------------- reporting
 
@@ -288,11 +291,15 @@ class AnalysisNode(Node):
         for series in (a.encoder, a.force):
             h = series.health
             prefix = series.stream.name
-            values.update({
-                f"{prefix}_samples": h.samples, f"{prefix}_gaps": h.gaps,
-                f"{prefix}_missing": h.missing, f"{prefix}_duplicates": h.duplicates,
-                f"{prefix}_flagged": h.flagged,
-            })  # fmt: skip
+            values.update(
+                {
+                    f"{prefix}_samples": h.samples,
+                    f"{prefix}_gaps": h.gaps,
+                    f"{prefix}_missing": h.missing,
+                    f"{prefix}_duplicates": h.duplicates,
+                    f"{prefix}_flagged": h.flagged,
+                }
+            )
         status.values = [KeyValue(key=k, value=_text(v)) for k, v in values.items()]
         array.status.append(status)
         self._diagnostics.publish(array)

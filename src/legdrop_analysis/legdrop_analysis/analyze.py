@@ -60,9 +60,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--spring-only-setup", default=SPRING_ONLY, help="setup whose drops give E_impact"
     )
     p.add_argument(
-        "--damper-setup", action="append", default=[], metavar="SETUP",
+        "--damper-setup",
+        action="append",
+        default=[],
+        metavar="SETUP",
         help="setup of isolated damper drops (force against speed); repeatable",
-    )  # fmt: skip
+    )
     bar = p.add_mutually_exclusive_group()
     bar.add_argument("--progress", action="store_true", default=None, help="progress bar")
     bar.add_argument("--no-progress", dest="progress", action="store_false")
@@ -99,7 +102,7 @@ class ProgressBar:
             return
         self._last = now
         width = 30
-        filled = int(round(width * min(max(fraction, 0.0), 1.0)))
+        filled = round(width * min(max(fraction, 0.0), 1.0))
         name = bag if len(bag) <= 40 else "..." + bag[-37:]
         self.stream.write(
             f"\r{name} [{'#' * filled}{'.' * (width - filled)}] {100 * fraction:5.1f} %"
@@ -161,8 +164,14 @@ def composition_table(rows: list[SetupComposition]) -> str:
             return "-"
         return f"{s.mean * 1e3:.1f} ± {s.std * 1e3:.1f} ({s.n})"
 
-    headers = ["setup", "orifice", "E_effective mJ", "E_cfriction mJ", "E_impact mJ",
-               "E_viscous mJ"]  # fmt: skip
+    headers = [
+        "setup",
+        "orifice",
+        "E_effective mJ",
+        "E_cfriction mJ",
+        "E_impact mJ",
+        "E_viscous mJ",
+    ]
     body = [
         [
             r.setup or "-",
@@ -171,7 +180,7 @@ def composition_table(rows: list[SetupComposition]) -> str:
             stat(r.e_cfriction),
             stat(r.e_impact),
             stat(r.e_viscous),
-        ]  # fmt: skip
+        ]
         for r in rows
     ]
     text = _table(headers, body)
@@ -228,12 +237,17 @@ def run(argv: Sequence[str] | None = None) -> int:
     if args.json:
         json.dump(
             {"drops": drops, "composition": composition, "errors": out_errors},
-            sys.stdout, indent=1, allow_nan=False, default=_json_default,
-        )  # fmt: skip
+            sys.stdout,
+            indent=1,
+            allow_nan=False,
+            default=_json_default,
+        )
         sys.stdout.write("\n")
     else:
-        print(f"{len(drops)} contact(s) in {len(args.bags)} bag(s),"
-              f" {report.samples} samples, {report.data_seconds:.1f} s of data")  # fmt: skip
+        print(
+            f"{len(drops)} contact(s) in {len(args.bags)} bag(s),"
+            f" {report.samples} samples, {report.data_seconds:.1f} s of data"
+        )
         if drops:
             print(drops_table(drops))
         print()

@@ -13,6 +13,7 @@ of its own.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -90,10 +91,9 @@ class BagReader:
         self.close()
 
     def close(self) -> None:
-        try:
+        # Closing a damaged bag must not hide the error that came before.
+        with contextlib.suppress(Exception):
             self._reader.close()
-        except Exception:  # noqa: BLE001 - closing a damaged bag must not hide the real error
-            pass
 
     def contents(self) -> BagContents:
         topics: list[BagTopic] = []

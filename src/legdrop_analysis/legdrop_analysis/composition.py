@@ -134,9 +134,7 @@ def compose(
             groups.setdefault(_key(r), []).append(r)
     rows: list[SetupComposition] = []
     for (setup, orifice), drops in groups.items():
-        free = [
-            r for r in drops if r.figures["mode"] == "free" and r.figures["lifted_off"]
-        ]  # fmt: skip
+        free = [r for r in drops if r.figures["mode"] == "free" and r.figures["lifted_off"]]
         slow = [r for r in drops if r.figures["mode"] == "slow" and r.loop is not None]
         warnings: list[str] = []
         e_eff = Stat.of([r.figures["e_effective_j"] for r in free])
@@ -165,7 +163,7 @@ def compose(
                 Stat(None, None, 0),
                 c_star,
                 warnings,
-            )  # fmt: skip
+            )
         )
     reference = [row for row in rows if row.setup == spring_only]
     impact = (

@@ -23,8 +23,8 @@ by measurement, see README.md).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from itertools import pairwise
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -50,7 +50,7 @@ class FilterSpans:
 #: The original study's spans.
 STUDY = FilterSpans(encoder=35, force=200)
 #: The analysis defaults (README.md: how they were chosen).
-DEFAULT = FilterSpans(encoder=9, force=3)
+DEFAULT = FilterSpans(encoder=9, force=1)
 
 PRESETS = {"study": STUDY, "default": DEFAULT}
 

@@ -121,15 +121,17 @@ def _analyze_one(
                 bench = benches[topic.namespace]
                 try:
                     msg = reader.deserialize(raw, topic.connection.msgtype)
-                except Exception as exc:  # noqa: BLE001 - rosbags' many serde errors
+                except Exception as exc:
                     bench.bad_message(topic.topic, f"cannot deserialise: {_one_line(exc)}")
                     continue
-                _feed(bench, topic, msg, report, name, dampers)
+                _feed(bench, topic, msg, report, name=name, dampers=dampers)
                 if progress is not None and count % 64 == 0:
-                    progress(name, (stamp_ns - contents.start_ns) / span_ns, 1e-9 * (
-                        stamp_ns - contents.start_ns
-                    ))  # fmt: skip
-        except Exception as exc:  # noqa: BLE001 - a damaged bag, whatever rosbags raises
+                    progress(
+                        name,
+                        (stamp_ns - contents.start_ns) / span_ns,
+                        1e-9 * (stamp_ns - contents.start_ns),
+                    )
+        except Exception as exc:
             report.errors.append(
                 f"{name}: damaged or truncated after {count} messages ({_one_line(exc)});"
                 " the drops before that are reported"
@@ -153,7 +155,7 @@ def _analyze_one(
 
 
 def _feed(
-    bench: _Bench, topic: BagTopic, msg: Any, report: Report, name: str, dampers: set[str]
+    bench: _Bench, topic: BagTopic, msg: Any, report: Report, *, name: str, dampers: set[str]
 ) -> None:
     analyser = bench.analyser
     if topic.role == "condition":

@@ -58,8 +58,14 @@ def write_plots(
         loops = [d.result.loop for d in free if d.result.loop.lifted_off]
         if len(loops) >= 2:
             for env in loop_envelope(loops):
-                ax.fill_between(env.grid * 1e3, env.mean - env.std, env.mean + env.std,
-                                color="k", alpha=0.2, lw=0)  # fmt: skip
+                ax.fill_between(
+                    env.grid * 1e3,
+                    env.mean - env.std,
+                    env.mean + env.std,
+                    color="k",
+                    alpha=0.2,
+                    lw=0,
+                )
                 ax.plot(env.grid * 1e3, env.mean, color="k", lw=1.2)
         ax.set_xlabel("compression (mm)")
         ax.set_ylabel("vertical GRF (N)")
@@ -81,8 +87,14 @@ def write_plots(
                 ax2.plot(t, impulse, color="tab:green", lw=0.7, alpha=0.6)
             if len(shown) >= 2:
                 env = time_envelope([d.result.loop for d in shown])
-                ax.fill_between(env.grid * 1e3, env.mean - env.std, env.mean + env.std,
-                                color="k", alpha=0.2, lw=0)  # fmt: skip
+                ax.fill_between(
+                    env.grid * 1e3,
+                    env.mean - env.std,
+                    env.mean + env.std,
+                    color="k",
+                    alpha=0.2,
+                    lw=0,
+                )
                 ax.plot(env.grid * 1e3, env.mean, color="k", lw=1.2)
             ax.set_xlabel("time since touch-down (ms)")
             ax.set_ylabel("vertical GRF (N)", color="tab:blue")

@@ -56,6 +56,7 @@ from legdrop_analysis.stream_assembly import Losses, SampleSeries
 from legdrop_analysis.touch_down import (
     OnsetError,
     force_zero_crossing,
+    force_zero_start,
     locate_onset,
 )
 from legdrop_analysis.work_loop import G, WorkLoop, WorkLoopError, compute_work_loop
@@ -107,12 +108,25 @@ class AnalysisSettings:
         if self.mode not in ("", *DROP_MODES):
             raise SettingsError(f"mode must be '', 'free' or 'slow', got {self.mode!r}")
         positive = (
-            "threshold_bw", "threshold_noise", "noise_window_s", "min_contact_s",
-            "min_flight_s", "slow_speed_mps", "td_search_s", "td_flight_s", "td_contact_s",
-            "lo_check_s", "lo_tolerance_s", "rest_s", "rest_speed_mps",
-            "rest_force_fraction", "max_contact_s", "bounce_max_flight_s",
-            "bounce_speed_tolerance", "jump_back_s",
-        )  # fmt: skip
+            "threshold_bw",
+            "threshold_noise",
+            "noise_window_s",
+            "min_contact_s",
+            "min_flight_s",
+            "slow_speed_mps",
+            "td_search_s",
+            "td_flight_s",
+            "td_contact_s",
+            "lo_check_s",
+            "lo_tolerance_s",
+            "rest_s",
+            "rest_speed_mps",
+            "rest_force_fraction",
+            "max_contact_s",
+            "bounce_max_flight_s",
+            "bounce_speed_tolerance",
+            "jump_back_s",
+        )
         for name in positive:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -138,16 +152,43 @@ class AnalysisSettings:
 
 #: Keys of every drop's figures, in the order tables show them.
 FIGURE_KEYS = (
-    "index", "bounce", "setup", "orifice", "mode", "lifted_off",
-    "e_effective_j", "e_loading_j", "e_return_j", "max_compression_m",
-    "peak_force_n", "peak_force_bw", "peak_force_time_s", "impulse_ns",
-    "contact_time_s", "touch_down_speed_mps", "lift_off_speed_mps",
-    "t_touch_down_s", "t_mid_stance_s", "t_lift_off_s", "compression_lift_off_m",
-    "force_touch_down_n", "mass_kg", "condition_drop", "height_m",
-    "lift_off_position_offset_s", "touch_down_fit_rms_m", "touch_down_from",
-    "encoder_gaps", "encoder_missing", "encoder_flagged",
-    "force_gaps", "force_missing", "force_flagged", "encoder_span", "force_span",
-)  # fmt: skip
+    "index",
+    "bounce",
+    "setup",
+    "orifice",
+    "mode",
+    "lifted_off",
+    "e_effective_j",
+    "e_loading_j",
+    "e_return_j",
+    "max_compression_m",
+    "peak_force_n",
+    "peak_force_bw",
+    "peak_force_time_s",
+    "impulse_ns",
+    "contact_time_s",
+    "touch_down_speed_mps",
+    "lift_off_speed_mps",
+    "t_touch_down_s",
+    "t_mid_stance_s",
+    "t_lift_off_s",
+    "compression_lift_off_m",
+    "force_touch_down_n",
+    "mass_kg",
+    "condition_drop",
+    "height_m",
+    "lift_off_position_offset_s",
+    "touch_down_fit_rms_m",
+    "touch_down_from",
+    "encoder_gaps",
+    "encoder_missing",
+    "encoder_flagged",
+    "force_gaps",
+    "force_missing",
+    "force_flagged",
+    "encoder_span",
+    "force_span",
+)
 
 
 @dataclass
@@ -435,9 +476,11 @@ class DropAnalyser:
             enc_last = self.encoder.last_good_stamp
             frc_last = self.force.last_good_stamp
             ready = (
-                enc_last is not None and frc_last is not None
-                and enc_last >= need and frc_last >= need
-            )  # fmt: skip
+                enc_last is not None
+                and frc_last is not None
+                and enc_last >= need
+                and frc_last >= need
+            )
             if not (ready or final):
                 break
             self._pending.pop(0)
@@ -485,6 +528,18 @@ class DropAnalyser:
                 contact_s=s.td_contact_s,
             )
             t_td, y_td, v_td, rms = onset.t, onset.y, onset.v, onset.rms_m
+            # The force cannot be negative in contact: touch-down is not before
+            # the zero of the line through the first contact force samples (a
+            # force that ramps up from zero locates touch-down better than the
+            # position's gentle cubic departure does).
+            first = tf >= contact.t_start
+            t_zero = force_zero_start(tf[first], ff[first], 3)
+            if t_zero > t_td:
+                dt = min(t_zero, contact.t_start) - t_td
+                t_td += dt
+                y_td += v_td * dt + 0.5 * onset.accel_flight * dt * dt
+                v_td += onset.accel_flight * dt
+                td_from = "position, force zero"
         except OnsetError as exc:
             td_from = "force"
             warnings.append(f"touch-down located from the force only ({exc})")
@@ -514,10 +569,17 @@ class DropAnalyser:
         figures: dict[str, Any] = {}
         try:
             loop = compute_work_loop(
-                te, ye, tf, ff,
-                t_touch_down=t_td, y_touch_down=y_td, t_end=t_end, lifted_off=lifted,
-                encoder_span=s.encoder_span, force_span=s.force_span,
-            )  # fmt: skip
+                te,
+                ye,
+                tf,
+                ff,
+                t_touch_down=t_td,
+                y_touch_down=y_td,
+                t_end=t_end,
+                lifted_off=lifted,
+                encoder_span=s.encoder_span,
+                force_span=s.force_span,
+            )
         except WorkLoopError as exc:
             warnings.append(f"no work loop: {exc}")
 
@@ -532,10 +594,15 @@ class DropAnalyser:
             try:
                 sel = te <= flight_end
                 lo_onset = locate_onset(
-                    te[sel], ye[sel], t_end - 0.003, min(t_end + 0.003, flight_end - 0.002),
-                    flight_s=max(flight_end - t_end - 0.001, 0.002), contact_s=s.td_contact_s,
-                    reverse=True, min_flight_samples=8,
-                )  # fmt: skip
+                    te[sel],
+                    ye[sel],
+                    t_end - 0.003,
+                    min(t_end + 0.003, flight_end - 0.002),
+                    flight_s=max(flight_end - t_end - 0.001, 0.002),
+                    contact_s=s.td_contact_s,
+                    reverse=True,
+                    min_flight_samples=8,
+                )
                 lo_offset = lo_onset.t - t_end
                 v_lo = lo_onset.v
                 if abs(lo_offset) > s.lo_tolerance_s:
@@ -612,11 +679,25 @@ class DropAnalyser:
         return result
 
     def _figures(
-        self, *, condition: Condition | None, mass: float, weight: float,
-        loop: WorkLoop | None, t_td: float, y_td: float, td_speed: float, v_lo: float,
-        lo_offset: float, rms: float, td_from: str, bounce: int, mode: str,
-        losses_e: Losses, losses_f: Losses, lifted: bool,
-    ) -> dict[str, Any]:  # fmt: skip
+        self,
+        *,
+        condition: Condition | None,
+        mass: float,
+        weight: float,
+        loop: WorkLoop | None,
+        t_td: float,
+        y_td: float,
+        td_speed: float,
+        v_lo: float,
+        lo_offset: float,
+        rms: float,
+        td_from: str,
+        bounce: int,
+        mode: str,
+        losses_e: Losses,
+        losses_f: Losses,
+        lifted: bool,
+    ) -> dict[str, Any]:
         s = self.settings
         setup = s.setup or (condition.setup if condition is not None else "")
         orifice = s.orifice or ((condition.orifice or "") if condition is not None else "")

@@ -117,7 +117,7 @@ def locate_onset(
     t_max: float,
     *,
     flight_s: float = 0.010,
-    contact_s: float = 0.002,
+    contact_s: float = 0.004,
     reverse: bool = False,
     step_positive: bool = True,
     min_contact_samples: int = 4,
@@ -218,6 +218,19 @@ def force_zero_crossing(t: np.ndarray, f: np.ndarray, n_fit: int = 3) -> float:
     if slope >= 0.0:
         return float(t[-1])
     return float(t[-1] - intercept / slope)
+
+
+def force_zero_start(t: np.ndarray, f: np.ndarray, n_fit: int = 3) -> float:
+    """Time where the straight line through the first ``n_fit`` samples of a
+    rising force is zero (least squares); -inf when the line does not rise."""
+    t = np.asarray(t, dtype=np.float64)[:n_fit]
+    f = np.asarray(f, dtype=np.float64)[:n_fit]
+    if len(t) < 2:
+        return -np.inf
+    slope, intercept = np.polyfit(t - t[0], f, 1)
+    if slope <= 0.0:
+        return -np.inf
+    return float(t[0] - intercept / slope)
 
 
 def extrapolate_start(t: np.ndarray, f: np.ndarray, t0: float, n_fit: int = 3) -> float:

@@ -1,0 +1,202 @@
+"""analysis_node as its own process over DDS, fed from a bag: the same figures
+as legdrop-analyze on that bag, replay loops, run-time parameters."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from analytic_drops import Leg, Sensors, drop_sequence, sample
+from bag_tools import write_bag
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray, String
+
+from legdrop_daq.contract import (
+    BATCH_QOS,
+    CONDITION_QOS,
+    CONDITION_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    DROP_TOPIC,
+    ENCODER,
+    FORCE,
+    RESULT_QOS,
+    WORK_LOOP,
+    WORK_LOOP_TOPIC,
+    Condition,
+    rclpy_qos,
+)
+
+BIN = Path(sys.executable).parent
+CONDITION = Condition(setup="hydraulic", drop="free", mass_kg=0.408, height_m=0.14)
+ENERGIES = ("e_effective_j", "e_loading_j", "e_return_j")
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory):
+    seq = drop_sequence(Leg(k=2000.0, d=10.0, f0=1.5), drops=2, bounces=1)
+    encoder, force = sample(seq, Sensors(), np.random.default_rng(11))
+    return write_bag(tmp_path_factory.mktemp("node") / "bag", encoder, force, condition=CONDITION)
+
+
+class Player:
+    """Publishes a bag's messages (and /clock from their log times) like a replay."""
+
+    def __init__(self, node, path: Path) -> None:
+        from rosbags.highlevel import AnyReader
+
+        self.node = node
+        self.pubs = {
+            "encoder": node.create_publisher(
+                Float64MultiArray, ENCODER.topic, rclpy_qos(BATCH_QOS)
+            ),
+            "force": node.create_publisher(Float64MultiArray, FORCE.topic, rclpy_qos(BATCH_QOS)),
+            "condition": node.create_publisher(String, CONDITION_TOPIC, rclpy_qos(CONDITION_QOS)),
+        }
+        self.clock = node.create_publisher(Clock, "/clock", 10)
+        self.messages = []
+        with AnyReader([path]) as reader:
+            for conn, stamp, raw in reader.messages():
+                msg = reader.deserialize(raw, conn.msgtype)
+                if conn.topic.endswith("encoder/samples"):
+                    self.messages.append(
+                        (stamp, "encoder", ENCODER.to_rclpy(ENCODER.from_msg(msg)))
+                    )
+                elif conn.topic.endswith("force/samples"):
+                    self.messages.append((stamp, "force", FORCE.to_rclpy(FORCE.from_msg(msg))))
+                else:
+                    self.messages.append((stamp, "condition", String(data=msg.data)))
+
+    def play(self, executor) -> None:
+        for k, (stamp, role, msg) in enumerate(self.messages):
+            clock = Clock()
+            clock.clock.sec, clock.clock.nanosec = divmod(stamp, 1_000_000_000)
+            self.clock.publish(clock)
+            self.pubs[role].publish(msg)
+            if k % 4 == 0:
+                executor.spin_once(timeout_sec=0.0)
+                time.sleep(0.002)
+
+
+def offline(path: Path) -> list[dict]:
+    done = subprocess.run(
+        [str(BIN / "legdrop-analyze"), str(path), "--json"],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ),
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)["drops"]
+
+
+def values_of(status: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_node, launch, bag):
+    from rclpy.executors import SingleThreadedExecutor
+
+    expected = offline(bag)
+    assert len(expected) == 4
+    node = launch(
+        "analysis_node", "--ros-args", "-p", "use_sim_time:=true", "-p", "idle_exit_s:=2.0"
+    )
+    feeder = make_node("legdrop_bag_player")
+    player = Player(feeder, bag)
+    drops, loops, diagnostics = [], [], []
+    feeder.create_subscription(DiagnosticStatus, DROP_TOPIC, drops.append, rclpy_qos(RESULT_QOS))
+    feeder.create_subscription(
+        Float64MultiArray,
+        WORK_LOOP_TOPIC,
+        lambda m: loops.append(WORK_LOOP.from_msg(m)),
+        rclpy_qos(RESULT_QOS),
+    )
+    feeder.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, diagnostics.append, 10)
+    executor = SingleThreadedExecutor(context=feeder.context)
+    executor.add_node(feeder)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not (
+            player.pubs["encoder"].get_subscription_count()
+            and player.pubs["force"].get_subscription_count()
+            and feeder.count_publishers(DROP_TOPIC)
+        ):
+            executor.spin_once(timeout_sec=0.05)
+        player.play(executor)
+        player.play(executor)  # the replay loops: stamps jump back
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and (len(drops) < 8 or not diagnostics):
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.remove_node(feeder)
+        executor.shutdown()
+    assert node.wait(timeout=30) == 0, node.output()
+    assert len(drops) == 8, node.output()
+    assert "analysis reset" in node.output() and "jumped back" in node.output()
+    for k, status in enumerate(drops):
+        want = expected[k % 4]
+        got = values_of(status)
+        assert status.hardware_id == "hydraulic"
+        assert int(got["bounce"]) == want["bounce"]
+        assert status.name == f"drop {k // 2 + 1}" + (" bounce 1" if k % 2 else "")
+        for key in ENERGIES:
+            assert abs(float(got[key]) - want[key]) <= 1e-9, (k, key)
+        assert float(got["t_touch_down_s"]) == want["t_touch_down_s"]
+        for key in (
+            "max_compression_m",
+            "peak_force_n",
+            "contact_time_s",
+            "touch_down_speed_mps",
+            "peak_force_bw",
+        ):
+            assert float(got[key]) == pytest.approx(want[key], rel=1e-12), key
+        assert got["lifted_off"] == "true" and got["mode"] == "free"
+    assert len(loops) == 8 and all(loop.shape[1] == 2 for loop in loops)
+    status = diagnostics[-1].status[0]
+    assert values_of(status)["resets"] == "1"
+    # the node's latency: drops published within 100 ms of stream time after lift-off
+    for status in drops:
+        got = values_of(status)
+        assert float(got["stream_time_at_publish_s"]) - float(got["t_lift_off_s"]) < 0.1
+
+
+def test_parameters_change_at_run_time_and_bad_values_are_refused(make_node, spin, launch):
+    node = launch("analysis_node")
+    probe = make_node("legdrop_param_probe")
+    client = AsyncParameterClient(probe, "analysis_node")
+    assert client.wait_for_services(timeout_sec=20.0), node.output()
+
+    def set_parameter(name, value):
+        future = client.set_parameters([Parameter(name, value=value)])
+        assert spin([probe], future.done, 10.0)
+        return future.result().results[0]
+
+    assert set_parameter("force_span_samples", 5).successful
+    assert set_parameter("filter_preset", "study").successful
+    result = set_parameter("encoder_span_samples", 0)
+    assert not result.successful and "encoder span" in result.reason
+    result = set_parameter("filter_preset", "matlab")
+    assert not result.successful and "unknown filter preset" in result.reason
+    result = set_parameter("mode", "fast")
+    assert not result.successful and "mode" in result.reason
+    assert spin(
+        [probe], lambda: "parameters changed: filter_preset='study'" in node.output(), 10.0
+    ), node.output()
+
+
+def test_bad_parameter_at_start_is_one_line_and_exit_2(launch):
+    node = launch("analysis_node", "--ros-args", "-p", "mass_kg:=-1.0")
+    assert node.wait(timeout=30) == 2
+    output = node.output()
+    assert "analysis_node: parameter mass_kg must be > 0" in output
+    assert "Traceback" not in output
