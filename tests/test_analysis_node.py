@@ -132,6 +132,12 @@ def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_n
             and feeder.count_publishers(DROP_TOPIC)
         ):
             executor.spin_once(timeout_sec=0.05)
+        # The publishers see the node's subscriptions; give the node the time
+        # to see the publishers too (discovery runs both ways), or the first
+        # reliable samples can go to a reader that does not know the writer.
+        settle = time.monotonic() + 2.0
+        while time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.05)
         player.play(executor)
         player.play(executor)  # the replay loops: stamps jump back
         deadline = time.monotonic() + 30

@@ -17,11 +17,25 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from legdrop_analysis.bag_input import BagError, BagReader, BagTopic
 from legdrop_analysis.damper import DamperFit, DamperFitError, fit_damper
 from legdrop_analysis.segmentation import AnalysisSettings, DropAnalyser, DropResult
 from legdrop_analysis.stream_health import StreamHealth
-from legdrop_daq.contract import ENCODER, FORCE, BatchError, ConditionError, parse_condition
+from legdrop_daq.contract import (
+    ENCODER,
+    FORCE,
+    SAMPLE_LABEL,
+    BatchError,
+    BatchStream,
+    ConditionError,
+    parse_condition,
+)
+
+#: Columns of both batch streams (index, stamp, value, flags).
+_WIDTH = ENCODER.width
+assert FORCE.width == _WIDTH
 
 ProgressCallback = Callable[[str, float, float], None]  # (bag, fraction, data seconds)
 
@@ -70,15 +84,119 @@ def analyze_bags(
 
 
 class _Bench:
-    """One namespace of one bag: its analyser and its error counts."""
+    """One namespace of one bag: its analyser, its pending batches, its error counts.
+
+    Consecutive batches of a stream are gathered (up to ``GATHER`` of them)
+    and fed to the analyser as one table: the analyser's results do not depend
+    on batch boundaries or on how the two streams interleave, and one big
+    table costs the same bookkeeping as one small one. Everything gathered is
+    fed before a condition is applied and before a batch whose stamps or
+    indices jump back (a looped recording), so that conditions and resets fall
+    exactly where they fall live.
+    """
+
+    GATHER = 100
 
     def __init__(self, settings: AnalysisSettings) -> None:
         self.analyser = DropAnalyser(settings)
         self.bad: dict[str, list] = {}  # topic -> [count, first reason]
+        self.gathered: dict[str, list[Any]] = {"encoder": [], "force": []}
+        self.last: dict[str, tuple[float, float]] = {}  # stream -> (last index, last stamp)
+        self.topics: dict[str, str] = {}
 
     def bad_message(self, topic: str, reason: str) -> None:
         entry = self.bad.setdefault(topic, [0, reason])
         entry[0] += 1
+
+    def add_batch(self, role: str, topic: str, msg: Any) -> list[DropResult]:
+        self.topics[role] = topic
+        results: list[DropResult] = []
+        data = getattr(msg, "data", None)
+        if isinstance(data, np.ndarray) and data.ndim == 1 and data.size >= _WIDTH:
+            previous = self.last.get(role)
+            if previous is not None:
+                jump_s = self.analyser.settings.jump_back_s
+                rate = ENCODER.rate_hz if role == "encoder" else FORCE.rate_hz
+                if previous[1] - data[1] > jump_s or previous[0] - data[0] > rate * jump_s:
+                    results += self.flush()
+            self.last[role] = (data[-_WIDTH], data[1 - _WIDTH])
+        self.gathered[role].append(msg)
+        if len(self.gathered[role]) >= self.GATHER:
+            results += self.flush()
+        return results
+
+    def flush(self) -> list[DropResult]:
+        results: list[DropResult] = []
+        for role in ("encoder", "force"):
+            msgs = self.gathered[role]
+            if not msgs:
+                continue
+            self.gathered[role] = []
+            stream = ENCODER if role == "encoder" else FORCE
+            series = self.analyser.encoder if stream is ENCODER else self.analyser.force
+            tables, accepted = _decode_all(stream, msgs, self.topics[role], self)
+            if not tables:
+                continue
+            table = np.concatenate(tables) if len(tables) > 1 else tables[0]
+            batches_before = series.health.batches
+            if stream is ENCODER:
+                results += self.analyser.add_encoder(table)
+            else:
+                results += self.analyser.add_force(table)
+            # count the batches, not the gathered tables
+            series.health.batches = batches_before + accepted
+        return results
+
+
+def _layout_ok(stream: BatchStream, msg: Any) -> bool:
+    """A fast test that passes only batches whose layout the contract accepts
+    (labels, sizes, strides, offset, length); the contract's own
+    :meth:`BatchStream.from_msg` decides every batch this test does not pass."""
+    try:
+        dims = msg.layout.dim
+        if len(dims) != 2 or msg.layout.data_offset != 0:
+            return False
+        rows, cols = dims
+        w = _WIDTH
+        n = rows.size
+        data = msg.data
+        return (
+            rows.label == SAMPLE_LABEL
+            and cols.label == stream.label
+            and cols.size == w
+            and cols.stride == w
+            and rows.stride == w * n
+            and isinstance(data, np.ndarray)
+            and data.dtype == np.float64
+            and data.ndim == 1
+            and data.size == w * n
+        )
+    except (AttributeError, TypeError, ValueError):
+        return False
+
+
+def _decode_all(
+    stream: BatchStream, msgs: list[Any], topic: str, bench: _Bench
+) -> tuple[list[np.ndarray], int]:
+    """The checked tables of gathered messages, in order, and how many
+    messages they hold; bad ones left out and counted (the contract's reason)."""
+    if all(_layout_ok(stream, m) for m in msgs):
+        flat = np.concatenate([m.data for m in msgs])
+        try:
+            stream.check(flat.reshape(-1, stream.width))
+        except BatchError:
+            pass  # one of them is bad: let the contract say which, below
+        else:
+            return [flat.reshape(-1, stream.width)], len(msgs)
+    tables = []
+    series = bench.analyser.encoder if stream is ENCODER else bench.analyser.force
+    for m in msgs:
+        try:
+            tables.append(stream.from_msg(m))
+        except BatchError as exc:
+            series.health.reject(exc)
+            bench.bad_message(topic, str(exc))
+    return tables, len(tables)
 
 
 def _analyze_one(
@@ -141,7 +259,7 @@ def _analyze_one(
         report.messages += count
         report.data_seconds += 1e-9 * span_ns
         for ns, bench in benches.items():
-            for result in bench.analyser.finish():
+            for result in bench.flush() + bench.analyser.finish():
                 report.drops.append(_drop(name, ns, result, dampers))
             for note in bench.analyser.notes:
                 report.notes.append(f"{name}{' ' + ns if ns else ''}: {note}")
@@ -157,21 +275,14 @@ def _analyze_one(
 def _feed(
     bench: _Bench, topic: BagTopic, msg: Any, report: Report, *, name: str, dampers: set[str]
 ) -> None:
-    analyser = bench.analyser
     if topic.role == "condition":
+        results = bench.flush()
         try:
-            analyser.set_condition(parse_condition(msg.data))
-        except (ConditionError, BatchError) as exc:
+            bench.analyser.set_condition(parse_condition(msg.data))
+        except (ConditionError, BatchError, AttributeError) as exc:
             bench.bad_message(topic.topic, str(exc))
-        return
-    stream = ENCODER if topic.role == "encoder" else FORCE
-    try:
-        table = stream.from_msg(msg)
-    except BatchError as exc:
-        (analyser.encoder if stream is ENCODER else analyser.force).health.reject(exc)
-        bench.bad_message(topic.topic, str(exc))
-        return
-    results = analyser.add_encoder(table) if stream is ENCODER else analyser.add_force(table)
+    else:
+        results = bench.add_batch(topic.role, topic.topic, msg)
     for result in results:
         report.drops.append(_drop(name, topic.namespace, result, dampers))
 

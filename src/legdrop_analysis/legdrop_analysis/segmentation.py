@@ -602,6 +602,7 @@ class DropAnalyser:
                     contact_s=s.td_contact_s,
                     reverse=True,
                     min_flight_samples=8,
+                    coarse=True,
                 )
                 lo_offset = lo_onset.t - t_end
                 v_lo = lo_onset.v

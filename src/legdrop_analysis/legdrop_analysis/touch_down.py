@@ -72,35 +72,53 @@ def _fit_grid(
     tau: np.ndarray, y: np.ndarray, grid: np.ndarray, step_positive: bool
 ) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares fits for each candidate onset in ``grid`` (same units as
-    ``tau``); returns (rss per candidate, parameters per candidate (G, 5))."""
+    ``tau``); returns (rss per candidate, (a, j) per candidate (G, 2)).
+
+    The flight quadratic is the same for every candidate: it is projected out
+    once (QR), and each candidate only needs its two onset columns made
+    orthogonal to it and a 2 x 2 solve.
+    """
+    base = np.column_stack((np.ones_like(tau), tau, tau * tau))
+    q, _ = np.linalg.qr(base)
+    r0 = y - q @ (q.T @ y)
+    rss0 = float(r0 @ r0)
     u = np.clip(tau[None, :] - grid[:, None], 0.0, None)  # (G, n)
-    g, n = u.shape
-    a = np.empty((g, n, 5))
-    a[:, :, 0] = 1.0
-    a[:, :, 1] = tau
-    a[:, :, 2] = tau * tau
-    a[:, :, 3] = 0.5 * u * u
-    a[:, :, 4] = u * u * u / 6.0
-    ata = np.einsum("gni,gnj->gij", a, a)
-    aty = np.einsum("gni,n->gi", a, y)
+    c2 = 0.5 * u * u
+    c3 = c2 * u / 3.0
+    c2 -= (c2 @ q) @ q.T
+    c3 -= (c3 @ q) @ q.T
+    s22 = np.einsum("gn,gn->g", c2, c2)
+    s23 = np.einsum("gn,gn->g", c2, c3)
+    s33 = np.einsum("gn,gn->g", c3, c3)
+    b2 = c2 @ r0
+    b3 = c3 @ r0
     with np.errstate(all="ignore"):
-        p = np.linalg.solve(ata + 1e-300 * np.eye(5), aty[:, :, None])[:, :, 0]
-    if step_positive:
-        negative = p[:, 3] < 0.0
-        if negative.any():
-            # The onset must not lower the acceleration: fit those with a = 0.
-            keep = [0, 1, 2, 4]
-            sub = a[negative][:, :, keep]
-            ata4 = np.einsum("gni,gnj->gij", sub, sub)
-            aty4 = np.einsum("gni,n->gi", sub, y)
-            p4 = np.linalg.solve(ata4, aty4[:, :, None])[:, :, 0]
-            full = np.zeros((len(p4), 5))
-            full[:, keep] = p4
-            p[negative] = full
-    resid = y[None, :] - np.einsum("gni,gi->gn", a, p)
-    rss = np.einsum("gn,gn->g", resid, resid)
+        det = s22 * s33 - s23 * s23
+        a = (s33 * b2 - s23 * b3) / det
+        j = (s22 * b3 - s23 * b2) / det
+        rss = rss0 - (a * b2 + j * b3)
+        if step_positive:
+            # The onset must not lower the acceleration: those fit with a = 0.
+            negative = ~(a >= 0.0)
+            a = np.where(negative, 0.0, a)
+            j = np.where(negative, b3 / s33, j)
+            rss = np.where(negative, rss0 - b3 * b3 / s33, rss)
     rss[~np.isfinite(rss)] = np.inf
-    return rss, p
+    return rss, np.column_stack((a, j))
+
+
+def _final_fit(
+    tau: np.ndarray, y: np.ndarray, onset: float, a_zero: bool
+) -> tuple[np.ndarray, float]:
+    """Parameters (p0, p1, p2, a, j) and RSS of the fit at one onset time."""
+    u = np.clip(tau - onset, 0.0, None)
+    cols = [np.ones_like(tau), tau, tau * tau, 0.5 * u * u, u * u * u / 6.0]
+    if a_zero:
+        cols[3] = np.zeros_like(tau)
+    a = np.column_stack(cols)
+    p, *_ = np.linalg.lstsq(a, y, rcond=None)
+    r = y - a @ p
+    return p, float(r @ r)
 
 
 def _best(rss: np.ndarray) -> int:
@@ -122,13 +140,15 @@ def locate_onset(
     step_positive: bool = True,
     min_contact_samples: int = 4,
     min_flight_samples: int = 8,
+    coarse: bool = False,
 ) -> Onset:
     """The onset time T in [t_min, t_max] where ``y(t)`` leaves a flight quadratic.
 
     ``t``, ``y``: stamps and heights of the good encoder samples around the
     edge (at least ``flight_s`` before ``t_min`` and ``contact_s`` after
     ``t_max``). With ``reverse`` the flight is *after* the onset (lift-off):
-    the fit runs on reversed time. Raises :class:`OnsetError` when there are
+    the fit runs on reversed time. ``coarse`` stops at the first pass (40 us
+    steps: enough for a check). Raises :class:`OnsetError` when there are
     too few samples on either side.
     """
     t = np.asarray(t, dtype=np.float64)
@@ -155,36 +175,40 @@ def locate_onset(
         k = _best(rss)
         return float(grid[k])
 
-    # Pass 1: one window over the whole search interval.
+    # Pass 1: one window over the whole search interval, 40 us steps.
     tau, yy = window(lo_s - flight, hi_s + contact)
     _check_counts(tau, lo_s, hi_s, min_flight_samples, min_contact_samples)
-    first = search(tau, yy, lo_s, hi_s, 0.01)  # 10 us
-    # Pass 2: the window the model is meant for, around the first estimate.
-    tau, yy = window(first - flight, first + contact)
-    _check_counts(tau, first, first, min_flight_samples, min_contact_samples)
-    lo2, hi2 = max(lo_s, first - 0.25), min(hi_s, first + 0.25)
-    second = search(tau, yy, lo2, hi2, 0.005)
-    lo3, hi3 = max(lo_s, second - 0.005), min(hi_s, second + 0.005)
-    grid = np.arange(lo3, hi3 + 0.000125, 0.00025)  # 0.25 us
-    rss, _ = _fit_grid(tau, yy, grid, step_positive)
-    k = _best(rss)
-    best = float(grid[k])
-    if 0 < k < len(grid) - 1 and np.isfinite(rss[k - 1]) and np.isfinite(rss[k + 1]):
-        r0, r1, r2 = rss[k - 1], rss[k], rss[k + 1]
-        curvature = r0 - 2.0 * r1 + r2
-        if curvature > 0:
-            best += 0.5 * (r0 - r2) / curvature * (grid[1] - grid[0])
-    rss1, p = _fit_grid(tau, yy, np.array([best]), step_positive)
-    p = p[0]
+    first = search(tau, yy, lo_s, hi_s, 0.04)
+    if coarse:
+        best = first
+    else:
+        # Pass 2: the window the model is meant for, around the first estimate,
+        # 4 us steps; pass 3: 0.5 us steps and a parabola through the best three.
+        tau, yy = window(first - flight, first + contact)
+        _check_counts(tau, first, first, min_flight_samples, min_contact_samples)
+        lo2, hi2 = max(lo_s, first - 0.06), min(hi_s, first + 0.06)
+        second = search(tau, yy, lo2, hi2, 0.004)
+        lo3, hi3 = max(lo_s, second - 0.004), min(hi_s, second + 0.004)
+        grid = np.arange(lo3, hi3 + 0.00025, 0.0005)
+        rss, _ = _fit_grid(tau, yy, grid, step_positive)
+        k = _best(rss)
+        best = float(grid[k])
+        if 0 < k < len(grid) - 1 and np.isfinite(rss[k - 1]) and np.isfinite(rss[k + 1]):
+            r0, r1, r2 = rss[k - 1], rss[k], rss[k + 1]
+            curvature = r0 - 2.0 * r1 + r2
+            if curvature > 0:
+                best += 0.5 * (r0 - r2) / curvature * (grid[1] - grid[0])
+    _, aj = _fit_grid(tau, yy, np.array([best]), step_positive)
+    p, rss_best = _final_fit(tau, yy, best, a_zero=bool(aj[0, 0] == 0.0))
     y_at = y0 + p[0] + p[1] * best + p[2] * best * best
-    slope = (p[1] + 2.0 * p[2] * best) / _SCALE_S  # d y / d tau_seconds
+    slope = (p[1] + 2.0 * p[2] * best) / _SCALE_S  # d y / d tau, per second
     return Onset(
         t=ref + sign * best * _SCALE_S,
         y=float(y_at),
         v=float(sign * slope),
         accel_flight=float(2.0 * p[2] / _SCALE_S**2),
         accel_step=float(p[3] / _SCALE_S**2),
-        rms_m=float(np.sqrt(rss1[0] / len(tau))),
+        rms_m=float(np.sqrt(rss_best / len(tau))),
         n_samples=len(tau),
         n_contact=int((tau > best).sum()),
     )

@@ -1,0 +1,229 @@
+#!/usr/bin/env python3
+"""Speed of the analysis, offline and live, on a 100-drop bag.
+
+1. Writes a bag (mcap) of DROPS drops at 8 kHz + 1 kHz, each drop one free
+   fall from 14 cm with one bounce, caught by a hand and held.
+2. Offline, in this process: the time to read and deserialise the bag with
+   rosbags alone (the baseline), then legdrop-analyze's whole analysis
+   (offline.analyze_bags): samples per second and the factor over real time.
+3. Live: starts analysis_node as its own process, replays LIVE_S seconds of
+   the bag into it over DDS at real time, and measures the node's CPU share
+   (from /proc) and, per drop, the latency of its legdrop/drop message: in
+   stream time (stamp the node had reached when it published, minus lift-off)
+   and in wall time (arrival minus the moment the replay had published the
+   data up to lift-off plus the look-ahead).
+
+The drops come from the closed-form leg of tests/analytic_drops.py (a linear
+spring with Coulomb friction and a viscous damper, sensor noise and
+quantisation): for speed, what matters is the sample rates and the number of
+contacts, not the leg model.
+
+    .venv/bin/python bench/analyze_bag.py [--drops 100] [--live-s 20]
+
+Note the machine's load average (printed): the machine is shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from analytic_drops import Leg, Sensors, drop_sequence, sample  # noqa: E402
+from bag_tools import write_bag  # noqa: E402
+
+from legdrop_analysis.offline import analyze_bags  # noqa: E402
+from legdrop_analysis.segmentation import AnalysisSettings  # noqa: E402
+from legdrop_daq.contract import Condition  # noqa: E402
+from legdrop_daq.ros_sandbox import reserve_domain_id, sandbox_env  # noqa: E402
+
+CONDITION = Condition(setup="hydraulic", drop="free", mass_kg=0.408, height_m=0.14)
+
+
+def load() -> str:
+    return "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def build_bag(folder: Path, drops: int) -> tuple[Path, float, int]:
+    seq = drop_sequence(Leg(k=2000.0, d=10.0, f0=1.5), drops=drops, bounces=1)
+    encoder, force = sample(seq, Sensors(), np.random.default_rng(1))
+    path = write_bag(folder / "bench", encoder, force, condition=CONDITION)
+    return path, seq.t_end - seq.pieces[0][0], len(encoder) + len(force)
+
+
+def read_only(path: Path) -> float:
+    from rosbags.highlevel import AnyReader
+
+    start = time.perf_counter()
+    with AnyReader([path]) as reader:
+        for conn, _, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+    return time.perf_counter() - start
+
+
+def offline(path: Path, data_s: float, samples: int) -> None:
+    baseline = read_only(path)
+    start = time.perf_counter()
+    report = analyze_bags([path], AnalysisSettings())
+    elapsed = time.perf_counter() - start
+    contacts = len(report.drops)
+    print(f"offline: {contacts} contacts, {samples} samples, {data_s:.1f} s of data ({load()})")
+    print(
+        f"  read + deserialise only: {baseline:.2f} s ({samples / baseline / 1e6:.2f} M samples/s)"
+    )
+    print(
+        f"  whole analysis:          {elapsed:.2f} s ({samples / elapsed / 1e6:.2f} M samples/s,"
+        f" {data_s / elapsed:.0f} x real time; reading is {100 * baseline / elapsed:.0f} %)"
+    )
+    assert not report.errors, report.errors
+
+
+def live(path: Path, live_s: float) -> None:
+    from rosbags.highlevel import AnyReader
+
+    with reserve_domain_id() as lease, tempfile.TemporaryDirectory() as logs:
+        os.environ.update(sandbox_env(lease.domain_id, logs))
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import Float64MultiArray, String
+
+        from legdrop_daq.contract import (
+            BATCH_QOS,
+            CONDITION_QOS,
+            CONDITION_TOPIC,
+            DROP_TOPIC,
+            ENCODER,
+            FORCE,
+            RESULT_QOS,
+            rclpy_qos,
+        )
+
+        node_proc = subprocess.Popen(
+            [str(Path(sys.executable).parent / "analysis_node")],
+            env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        rclpy.init()
+        player = rclpy.create_node("legdrop_bench_player")
+        pubs = {
+            "encoder": player.create_publisher(Float64MultiArray, ENCODER.topic,
+                                               rclpy_qos(BATCH_QOS)),
+            "force": player.create_publisher(Float64MultiArray, FORCE.topic,
+                                             rclpy_qos(BATCH_QOS)),
+            "condition": player.create_publisher(String, CONDITION_TOPIC,
+                                                 rclpy_qos(CONDITION_QOS)),
+        }  # fmt: skip
+        arrivals: list[tuple[float, dict[str, str]]] = []
+        player.create_subscription(
+            DiagnosticStatus, DROP_TOPIC,
+            lambda m: arrivals.append((time.monotonic(), {kv.key: kv.value for kv in m.values})),
+            rclpy_qos(RESULT_QOS),
+        )  # fmt: skip
+        executor = SingleThreadedExecutor()
+        executor.add_node(player)
+        messages = []
+        with AnyReader([path]) as reader:
+            t_first = None
+            for conn, stamp, raw in reader.messages():
+                t_first = stamp if t_first is None else t_first
+                if (stamp - t_first) * 1e-9 > live_s:
+                    break
+                msg = reader.deserialize(raw, conn.msgtype)
+                if conn.topic.endswith("encoder/samples"):
+                    out = ENCODER.to_rclpy(ENCODER.from_msg(msg))
+                    messages.append((stamp, "encoder", out, float(ENCODER.from_msg(msg)[-1, 1])))
+                elif conn.topic.endswith("force/samples"):
+                    out = FORCE.to_rclpy(FORCE.from_msg(msg))
+                    messages.append((stamp, "force", out, float(FORCE.from_msg(msg)[-1, 1])))
+                else:
+                    messages.append((stamp, "condition", String(data=msg.data), None))
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not all(
+            p.get_subscription_count() for p in pubs.values()
+        ):
+            executor.spin_once(timeout_sec=0.05)
+        settle = time.monotonic() + 2.0
+        while time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.05)
+
+        def cpu() -> float:
+            fields = Path(f"/proc/{node_proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+        published: list[tuple[float, float]] = []  # (wall, newest stamp of both streams)
+        newest = {"encoder": -np.inf, "force": -np.inf}
+        cpu0, wall0 = cpu(), time.monotonic()
+        t0 = messages[0][0]
+        for stamp, role, msg, last in messages:
+            due = wall0 + (stamp - t0) * 1e-9
+            while True:
+                now = time.monotonic()
+                if now >= due:
+                    break
+                executor.spin_once(timeout_sec=min(0.005, due - now))
+            pubs[role].publish(msg)
+            if last is not None:
+                newest[role] = last
+                published.append((time.monotonic(), min(newest.values())))
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.02)
+        cpu1, wall1 = cpu(), time.monotonic()
+        node_proc.terminate()
+        node_proc.wait(timeout=10)
+        executor.shutdown()
+        player.destroy_node()
+        rclpy.try_shutdown()
+
+    lookahead = AnalysisSettings().lookahead_s
+    stream_lat, wall_lat = [], []
+    walls = np.array([w for w, _ in published])
+    covered = np.array([c for _, c in published])
+    for arrival, values in arrivals:
+        if values.get("t_lift_off_s", "none") == "none":
+            continue
+        t_lo = float(values["t_lift_off_s"])
+        stream_lat.append(float(values["stream_time_at_publish_s"]) - t_lo)
+        k = int(np.searchsorted(covered, t_lo + lookahead))
+        if k < len(walls):
+            wall_lat.append(arrival - walls[k])
+    share = 100 * (cpu1 - cpu0) / (wall1 - wall0)
+    print(f"live ({live_s:.0f} s of data at real time, {len(arrivals)} contacts; {load()}):")
+    print(f"  analysis_node CPU: {share:.1f} % of one core")
+    if stream_lat:
+        print(
+            f"  latency after lift-off, stream time: median {1e3 * np.median(stream_lat):.1f} ms,"
+            f" max {1e3 * max(stream_lat):.1f} ms (look-ahead {1e3 * lookahead:.0f} ms)"
+        )
+    if wall_lat:
+        print(
+            f"  latency after lift-off + look-ahead were published, wall time: median"
+            f" {1e3 * np.median(wall_lat):.1f} ms, max {1e3 * max(wall_lat):.1f} ms"
+        )
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--drops", type=int, default=100)
+    parser.add_argument("--live-s", type=float, default=20.0)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory(prefix="legdrop-bench-") as tmp:
+        print(f"writing a {args.drops}-drop bag ...", flush=True)
+        path, data_s, samples = build_bag(Path(tmp), args.drops)
+        offline(path, data_s, samples)
+        if args.live_s > 0:
+            live(path, args.live_s)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
