@@ -70,21 +70,31 @@ def read_only(path: Path) -> float:
     return time.perf_counter() - start
 
 
-def offline(path: Path, data_s: float, samples: int) -> None:
-    baseline = read_only(path)
-    start = time.perf_counter()
-    report = analyze_bags([path], AnalysisSettings())
-    elapsed = time.perf_counter() - start
+def offline(path: Path, data_s: float, samples: int, repeat: int) -> None:
+    baseline = min(read_only(path) for _ in range(repeat))
+    times, cpu = [], []
+    for _ in range(repeat):
+        start, start_cpu = time.perf_counter(), time.process_time()
+        report = analyze_bags([path], AnalysisSettings())
+        times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+        assert not report.errors, report.errors
+    best, median = min(times), float(np.median(times))
     contacts = len(report.drops)
     print(f"offline: {contacts} contacts, {samples} samples, {data_s:.1f} s of data ({load()})")
     print(
-        f"  read + deserialise only: {baseline:.2f} s ({samples / baseline / 1e6:.2f} M samples/s)"
+        f"  read + deserialise only (best of {repeat}): {baseline:.2f} s"
+        f" ({samples / baseline / 1e6:.2f} M samples/s)"
     )
     print(
-        f"  whole analysis:          {elapsed:.2f} s ({samples / elapsed / 1e6:.2f} M samples/s,"
-        f" {data_s / elapsed:.0f} x real time; reading is {100 * baseline / elapsed:.0f} %)"
+        f"  whole analysis, best of {repeat}: {best:.2f} s ({samples / best / 1e6:.2f} M samples/s,"
+        f" {data_s / best:.0f} x real time; reading is {100 * baseline / best:.0f} %)"
     )
-    assert not report.errors, report.errors
+    print(f"  whole analysis, median: {median:.2f} s ({data_s / median:.0f} x real time)")
+    print(
+        f"  CPU time of this process, best: {min(cpu):.2f} s ({data_s / min(cpu):.0f} x real time"
+        " on a core of its own)"
+    )
 
 
 def live(path: Path, live_s: float) -> None:
@@ -215,11 +225,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--drops", type=int, default=100)
     parser.add_argument("--live-s", type=float, default=20.0)
+    parser.add_argument("--repeat", type=int, default=3, help="offline runs (best and median)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="legdrop-bench-") as tmp:
         print(f"writing a {args.drops}-drop bag ...", flush=True)
         path, data_s, samples = build_bag(Path(tmp), args.drops)
-        offline(path, data_s, samples)
+        offline(path, data_s, samples, args.repeat)
         if args.live_s > 0:
             live(path, args.live_s)
     return 0

@@ -204,10 +204,19 @@ def test_malformed_batches_are_left_out_and_reported(tmp_path, capsys):
                 msg = reader.deserialize(raw, c.msgtype)
                 msg.layout.dim[1].label = "index,stamp_s,position_m,flags"
                 writer.write(conns[c.topic], t, store.serialize_cdr(msg, c.msgtype))
+            if c.topic.endswith("encoder/samples") and i == 60:
+                # a layout that passes, a value that does not: gathered with
+                # good batches, the contract still finds it
+                msg = reader.deserialize(raw, c.msgtype)
+                msg.data = msg.data.copy()
+                msg.data[2] = float("nan")
+                writer.write(conns[c.topic], t, store.serialize_cdr(msg, c.msgtype))
     status, out, err = _bad([str(bad_path), "--json"], capsys)
     assert status == 1
     assert "malformed message(s) on /legdrop/force/samples" in err
     assert "columns are labelled" in err
+    assert "1 malformed message(s) on /legdrop/encoder/samples" in err
+    assert "position_m is nan in a sample flagged good" in err
     assert len(json.loads(out)["drops"]) == 1
 
 

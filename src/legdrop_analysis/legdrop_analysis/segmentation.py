@@ -596,8 +596,8 @@ class DropAnalyser:
                 lo_onset = locate_onset(
                     te[sel],
                     ye[sel],
-                    t_end - 0.003,
-                    min(t_end + 0.003, flight_end - 0.002),
+                    t_end - 2 * s.lo_tolerance_s / 3,
+                    min(t_end + 2 * s.lo_tolerance_s / 3, flight_end - 0.002),
                     flight_s=max(flight_end - t_end - 0.001, 0.002),
                     contact_s=s.td_contact_s,
                     reverse=True,

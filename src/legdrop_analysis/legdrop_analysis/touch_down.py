@@ -147,7 +147,7 @@ def locate_onset(
     ``t``, ``y``: stamps and heights of the good encoder samples around the
     edge (at least ``flight_s`` before ``t_min`` and ``contact_s`` after
     ``t_max``). With ``reverse`` the flight is *after* the onset (lift-off):
-    the fit runs on reversed time. ``coarse`` stops at the first pass (40 us
+    the fit runs on reversed time. ``coarse`` stops at the first pass (50 us
     steps: enough for a check). Raises :class:`OnsetError` when there are
     too few samples on either side.
     """
@@ -175,21 +175,19 @@ def locate_onset(
         k = _best(rss)
         return float(grid[k])
 
-    # Pass 1: one window over the whole search interval, 40 us steps.
+    # Pass 1: one window over the whole search interval, 50 us steps.
     tau, yy = window(lo_s - flight, hi_s + contact)
     _check_counts(tau, lo_s, hi_s, min_flight_samples, min_contact_samples)
-    first = search(tau, yy, lo_s, hi_s, 0.04)
+    first = search(tau, yy, lo_s, hi_s, 0.05)
     if coarse:
         best = first
     else:
-        # Pass 2: the window the model is meant for, around the first estimate,
-        # 4 us steps; pass 3: 0.5 us steps and a parabola through the best three.
+        # Pass 2: the window the model is meant for, around the first
+        # estimate, 1 us steps, then a parabola through the best three.
         tau, yy = window(first - flight, first + contact)
         _check_counts(tau, first, first, min_flight_samples, min_contact_samples)
-        lo2, hi2 = max(lo_s, first - 0.06), min(hi_s, first + 0.06)
-        second = search(tau, yy, lo2, hi2, 0.004)
-        lo3, hi3 = max(lo_s, second - 0.004), min(hi_s, second + 0.004)
-        grid = np.arange(lo3, hi3 + 0.00025, 0.0005)
+        lo2, hi2 = max(lo_s, first - 0.05), min(hi_s, first + 0.05)
+        grid = np.arange(lo2, hi2 + 0.0005, 0.001)
         rss, _ = _fit_grid(tau, yy, grid, step_positive)
         k = _best(rss)
         best = float(grid[k])
