@@ -55,7 +55,7 @@ analysis_node:
     force_span_samples: 1     # no smoothing: the integral averages the noise
     contact_threshold_n: 0.0  # 0 = max(0.1 body weight, 6 x force noise RMS)
     min_contact_s: 0.005      # shorter contacts are chatter
-    min_flight_s: 0.005       # shorter dips do not end a contact
+    min_flight_s: 0.015       # shorter dips do not end a contact (a foot rebounds at impact)
     slow_speed_mps: 0.3       # slower touch-downs are slow drops
     rest_s: 0.5               # at rest this long in contact: no lift-off
     max_contact_s: 10.0

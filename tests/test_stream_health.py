@@ -95,3 +95,32 @@ def test_nothing_received_is_not_intact_and_has_no_rate():
     assert health.batches == 1
     assert health.rate_hz is None
     assert not health.intact
+
+
+def test_update_says_which_samples_are_new_and_logs_gaps_with_their_stamps():
+    health = StreamHealth(ENCODER)
+    assert health.update(batch([0, 1, 2])).tolist() == [True, True, True]
+    fresh = health.update(batch([2, 3, 1, 6, 7]))  # duplicate, new, late, gap of 2, new
+    assert fresh.tolist() == [False, True, False, True, True]
+    (gap,) = health.gap_log
+    assert gap.missing == 2
+    assert gap.stamp_before == pytest.approx(100.0 + 1 / 8000)  # the row before it, sample 1
+    assert gap.stamp_after == pytest.approx(100.0 + 6 / 8000)
+
+
+def test_sample_series_keeps_good_new_samples_in_order_and_forgets_old_ones():
+    from legdrop_analysis.stream_assembly import SampleSeries
+
+    series = SampleSeries(ENCODER, capacity=4)
+    series.add(batch([0, 1, 2, 3]))
+    table = batch([3, 4, 5, 6], flags=[0, 0, int(EncoderFlag.LATE), 0])
+    table[3, 1] = table[1, 1]  # sample 6 stamped like sample 4: not increasing
+    series.add(table)
+    assert (series.t - 100.0).tolist() == pytest.approx([i / 8000 for i in range(5)])
+    assert series.dropped_stamps == 1
+    assert series.health.duplicates == 1
+    assert series.losses(100.0, 101.0).flagged == 1
+    series.trim(100.0 + 2.5 / 8000)
+    assert len(series) == 2
+    t, v = series.window(100.0, 100.0 + 3 / 8000)
+    assert len(t) == 1 and v[0] == 0.25

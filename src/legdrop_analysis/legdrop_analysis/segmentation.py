@@ -86,7 +86,7 @@ class AnalysisSettings:
     release_fraction: float = 0.5
     noise_window_s: float = 0.2
     min_contact_s: float = 0.005
-    min_flight_s: float = 0.005
+    min_flight_s: float = 0.015
     slow_speed_mps: float = 0.3
     td_search_s: float = 0.003
     td_flight_s: float = 0.010
