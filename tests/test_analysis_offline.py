@@ -245,3 +245,20 @@ def test_bad_options_exit_2(capsys):
     with pytest.raises(SystemExit) as exc:
         run([])
     assert exc.value.code == 2
+
+
+def test_damper_setups_get_a_damper_fit_and_a_force_speed_plot(tmp_path):
+    # (the fit itself is checked against a known rate in test_analysis_core)
+    seq = drop_sequence(Leg(k=4000.0, d=60.0, m=0.3), drops=2, bounces=0, height=0.05)
+    encoder, force = sample(seq, Sensors())
+    cond = Condition(setup="damper_only", drop="free", mass_kg=0.3, height_m=0.05)
+    path = write_bag(tmp_path / "damper", encoder, force, condition=cond)
+    args = ["--json", "--damper-setup", "damper_only", "--plots", str(tmp_path / "png")]
+    done = analyze(str(path), *args)
+    assert done.returncode == 0, done.stderr
+    first = [d for d in json.loads(done.stdout)["drops"] if d["bounce"] == 0]
+    assert len(first) == 2
+    for d in first:
+        assert d["damper_rate_nspm"] > 0 and 0 <= d["damper_time_to_peak_s"] < 0.05
+        assert d["damper_e_dissipated_j"] == d["e_effective_j"]
+    assert (tmp_path / "png" / "damper_only_damper.png").read_bytes()[:4] == b"\x89PNG"
