@@ -315,8 +315,10 @@ class AnalysisNode(Node):
             self.finished.set_result(True)
 
     def finish(self) -> int:
-        self.get_logger().info(
-            f"analysis done: {self.analyser.drops} drop(s), {self.published} contact(s) published"
+        # (printed: after Ctrl-C the context that logs to /rosout is gone)
+        print(
+            f"analysis done: {self.analyser.drops} drop(s), {self.published} contact(s) published",
+            flush=True,
         )
         return 0
 
