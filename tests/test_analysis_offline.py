@@ -220,8 +220,9 @@ def test_malformed_batches_are_left_out_and_reported(tmp_path, capsys):
     assert len(json.loads(out)["drops"]) == 1
 
 
-def test_truncated_bag_is_one_line_and_the_other_bags_are_still_analysed(
-    tmp_path, drops_bag, capsys
+@pytest.mark.parametrize("metadata", [True, False], ids=["with metadata", "recorder died"])
+def test_truncated_mcap_is_one_line_and_its_drops_before_the_cut_are_reported(
+    tmp_path, drops_bag, capsys, metadata
 ):
     seq = drop_sequence(Leg(k=2000.0, d=10.0, f0=1.5), drops=3, bounces=0)
     encoder, force = sample(seq, Sensors())
@@ -229,13 +230,33 @@ def test_truncated_bag_is_one_line_and_the_other_bags_are_still_analysed(
     (mcap,) = path.glob("*.mcap")
     data = mcap.read_bytes()
     mcap.write_bytes(data[: int(len(data) * 0.7)])
+    if not metadata:
+        (path / "metadata.yaml").unlink()
     good, _ = drops_bag
     status, out, err = _bad([str(path), str(good), "--json"], capsys)
     assert status == 1
     (line,) = err.strip().splitlines()
-    assert str(path) in line and "not a readable rosbag2 bag" in line
+    assert str(path) in line and "read as a damaged bag: the file ends inside a record" in line
     assert "Traceback" not in err
-    assert len(json.loads(out)["drops"]) == 4
+    drops = json.loads(out)["drops"]
+    cut = [d for d in drops if d["bag"] == str(path)]
+    assert len(drops) - len(cut) == 4  # the good bag
+    assert len(cut) == 2  # the cut falls in the third drop
+    for d, truth in zip(cut, seq.truths, strict=False):
+        assert d["e_effective_j"] == pytest.approx(truth.energy, rel=0.01)
+
+
+def test_truncated_sqlite3_bag_is_one_line(tmp_path, capsys):
+    seq = drop_sequence(Leg(k=2000.0, d=10.0, f0=1.5), drops=2, bounces=0)
+    encoder, force = sample(seq, Sensors())
+    path = write_bag(tmp_path / "cut", encoder, force, storage="sqlite3")
+    (db3,) = path.glob("*.db3")
+    data = db3.read_bytes()
+    db3.write_bytes(data[: int(len(data) * 0.7)])
+    status, _, err = _bad([str(path)], capsys)
+    assert status == 1
+    (line,) = err.strip().splitlines()
+    assert str(path) in line and "Traceback" not in err
 
 
 def test_bad_options_exit_2(capsys):

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from legdrop_analysis.bag_input import BagError, BagReader
+from legdrop_analysis.bag_salvage import SalvageReader
 from legdrop_analysis.damper import DamperFit, DamperFitError, fit_damper
 from legdrop_analysis.segmentation import AnalysisSettings, DropAnalyser, DropResult
 from legdrop_analysis.stream_health import StreamHealth
@@ -277,13 +278,27 @@ def _analyze_one(
     report: Report,
 ) -> None:
     name = str(path)
+    salvaged = None
     try:
-        reader = BagReader(path)
-    except BagError as exc:
-        report.errors.append(str(exc))
-        return
-    with reader:
+        reader: BagReader | SalvageReader = BagReader(path)
         contents = reader.contents()
+    except BagError as exc:
+        # Not readable as a whole: read what a damaged file still holds.
+        if not path.exists():
+            report.errors.append(str(exc))
+            return
+        try:
+            reader = SalvageReader(path)
+            contents = reader.contents()
+        except (BagError, OSError) as exc2:
+            del exc2
+            report.errors.append(str(exc))
+            return
+        if not contents.topics:
+            report.errors.append(str(exc))
+            return
+        salvaged = str(exc)
+    with reader:
         report.errors.extend(contents.problems)
         batch_topics = [t for t in contents.topics if t.role in ("encoder", "force")]
         if not batch_topics:
@@ -338,6 +353,12 @@ def _analyze_one(
             report.errors.append(
                 f"{name}: damaged or truncated after {count} messages ({_one_line(exc)});"
                 " the drops before that are reported"
+            )
+        if salvaged is not None:
+            damage = getattr(reader, "damage", None) or "no damage found in the data read"
+            report.errors.append(
+                f"{salvaged}; read as a damaged bag: {damage}; the {count} messages before"
+                " that are analysed"
             )
         if progress is not None:
             progress(name, 1.0, 1e-9 * span_ns)
