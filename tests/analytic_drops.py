@@ -18,9 +18,10 @@ mass (not from any integral of the code under test):
 
 A sequence (:func:`drop_sequence`) holds the leg at rest above the plate,
 drops it, lets it bounce ballistically, catches it at the apex of a chosen
-bounce (a hand), and repeats. Sensor models: encoder samples at 8 kHz with
-Gaussian noise and AS5311 quantisation, force samples at 1 kHz with noise and
-an ADC step; stamps are t0 + index / rate with a phase offset per stream.
+bounce (a hand), and repeats. Sensor models: encoder reads at 8 kHz that return the AS5311's latest
+internal sample (10.4 kHz), with Gaussian noise and the chip's quantisation;
+force samples at 1 kHz with noise and an ADC step; stamps are
+t0 + index / rate with a phase offset per stream.
 """
 
 from __future__ import annotations
@@ -299,6 +300,10 @@ class Sensors:
     encoder_phase_s: float = 0.0
     force_phase_s: float = 0.0
     stamp0: float = 1.7e9
+    #: The AS5311's internal sampling: a read returns the latest internal
+    #: sample (0 = reads are instantaneous); its clock's phase.
+    encoder_internal_rate_hz: float = 10.4e3
+    encoder_internal_phase_s: float = 0.37e-4
 
 
 def sample(seq: Sequence, sensors: Sensors, rng: np.random.Generator | None = None):
@@ -319,7 +324,12 @@ def sample(seq: Sequence, sensors: Sensors, rng: np.random.Generator | None = No
         n = int((seq.t_end - first - phase) * rate)
         index = np.arange(n)
         t_true = first + phase + index / rate
-        y, f = seq.evaluate(t_true)
+        t_value = t_true
+        if which == 0 and sensors.encoder_internal_rate_hz:
+            period = 1.0 / sensors.encoder_internal_rate_hz
+            p0 = first + sensors.encoder_internal_phase_s
+            t_value = np.maximum(p0 + np.floor((t_true - p0) / period) * period, first)
+        y, f = seq.evaluate(t_value)
         value = y if which == 0 else f
         if noise:
             value = value + rng.normal(0.0, noise, n)

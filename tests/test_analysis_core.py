@@ -225,9 +225,13 @@ def test_lossless_spring_loop_gives_zero():
     assert len(results) == len(seq.truths) == 4
     for r, truth in zip(results, seq.truths, strict=True):
         assert truth.energy == pytest.approx(0.0, abs=1e-12)
-        # 0.05 mJ of a loading work of ~540 mJ: the integration, not luck
         assert r.figures["e_loading_j"] == pytest.approx(truth.e_loading, rel=0.01)
-        assert abs(r.figures["e_effective_j"]) < 5e-5
+        # 1.5 mJ of a loading work of ~660 mJ (0.2 %). The encoder's 10.4 kHz
+        # internal clock is found to +-4.8 us, sometimes one 9.6 us interval
+        # off (see estimate_internal_phase), and the loop shifts by 0.07 mJ
+        # per microsecond of misalignment; without the internal clock found
+        # the same loop is 7 mJ off.
+        assert abs(r.figures["e_effective_j"]) < 1.5e-3
 
 
 @pytest.mark.parametrize(
@@ -244,9 +248,9 @@ def test_energies_of_closed_form_drops_match_the_energy_balance(leg):
         f = r.figures
         assert r.warnings == []
         assert f["lifted_off"] and f["mode"] == "free"
-        assert f["e_effective_j"] == pytest.approx(truth.energy, rel=0.003)
+        assert f["e_effective_j"] == pytest.approx(truth.energy, rel=0.006)
         assert f["e_loading_j"] - f["e_return_j"] == pytest.approx(f["e_effective_j"], abs=1e-12)
-        assert f["t_touch_down_s"] - STAMP0 == pytest.approx(truth.t_td, abs=3e-5)
+        assert f["t_touch_down_s"] - STAMP0 == pytest.approx(truth.t_td, abs=5e-5)
         assert f["t_lift_off_s"] - STAMP0 == pytest.approx(truth.t_lo, abs=5e-5)
         assert f["touch_down_speed_mps"] == pytest.approx(truth.v_td, rel=1e-3)
         assert f["lift_off_speed_mps"] == pytest.approx(truth.v_lo, rel=1e-2)

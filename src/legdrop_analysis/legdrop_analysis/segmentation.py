@@ -55,11 +55,14 @@ from legdrop_analysis.filters import DEFAULT, FilterSpans
 from legdrop_analysis.stream_assembly import Losses, SampleSeries
 from legdrop_analysis.touch_down import (
     OnsetError,
+    estimate_internal_phase,
     force_zero_crossing,
     force_zero_start,
+    internal_sample_times,
     locate_onset,
 )
 from legdrop_analysis.work_loop import G, WorkLoop, WorkLoopError, compute_work_loop
+from legdrop_daq.as5311 import INTERNAL_RATE_HZ
 from legdrop_daq.contract import DROP_MODES, ENCODER, FORCE, INDEX, STAMP, Condition
 
 OK, WARN = 0, 1
@@ -100,6 +103,12 @@ class AnalysisSettings:
     bounce_max_flight_s: float = 1.0
     bounce_speed_tolerance: float = 0.2
     jump_back_s: float = 1.0
+    #: The AS5311 samples internally at about 10.4 kHz and a read returns
+    #: the latest internal sample: each position is up to one internal
+    #: period older than its read's stamp. The analysis finds the phase of
+    #: that clock in the flight before each contact and puts every position
+    #: at the time of its internal sample. 0 = reads are instantaneous.
+    encoder_internal_rate_hz: float = INTERNAL_RATE_HZ
 
     def __post_init__(self) -> None:
         FilterSpans(self.encoder_span, self.force_span)  # checks the spans
@@ -514,6 +523,7 @@ class DropAnalyser:
         t1 = contact.t_release + s.lookahead_s
         te, ye = self.encoder.window(t0, t1)
         tf, ff = self.force.window(t0, t1)
+        te = self._sample_times(te, ye, t0, lo_edge, warnings)
 
         # Touch-down from the position; the force brackets it.
         td_from = "position"
@@ -678,6 +688,29 @@ class DropAnalyser:
         if bounce == 0:
             self.drops += 1
         return result
+
+    def _sample_times(
+        self, te: np.ndarray, ye: np.ndarray, t0: float, t_flight_end: float, warnings: list[str]
+    ) -> np.ndarray:
+        """The times the positions were sampled at (see encoder_internal_rate_hz)."""
+        rate = self.settings.encoder_internal_rate_hz
+        if not rate or not len(te):
+            return te
+        flight = (te >= max(t0, t_flight_end - 0.015)) & (te < t_flight_end)
+        try:
+            phase, _ = estimate_internal_phase(te[flight], ye[flight], rate)
+        except OnsetError:
+            warnings.append("encoder's internal clock not found (no flight before the contact)")
+            return te - 0.5 / rate
+        times = internal_sample_times(te, phase, rate)
+        # Two reads of one internal sample: keep the time base increasing.
+        repeated = np.concatenate(([False], np.diff(times) <= 0))
+        if repeated.any():
+            times = times.copy()
+            times[repeated] = np.nan
+            keep = ~np.isnan(times)
+            return np.where(keep, times, te)  # (never at 8 kHz against 10.4 kHz)
+        return times
 
     def _figures(
         self,

@@ -266,3 +266,52 @@ def extrapolate_start(t: np.ndarray, f: np.ndarray, t0: float, n_fit: int = 3) -
         return float(f[0])
     _, intercept = np.polyfit(t - t0, f, 1)
     return float(intercept)
+
+
+def internal_sample_times(t: np.ndarray, phase: float, rate_hz: float) -> np.ndarray:
+    """Times of the chip's internal samples that reads at ``t`` returned: the
+    latest internal sample time ``phase + k / rate_hz`` not after each read."""
+    period = 1.0 / rate_hz
+    return phase + np.floor((np.asarray(t, dtype=np.float64) - phase) / period) * period
+
+
+def estimate_internal_phase(
+    t: np.ndarray, y: np.ndarray, rate_hz: float, merge_s: float = 0.5e-6
+) -> tuple[float, float]:
+    """Phase of a sensor's internal sampling clock from reads of a smooth
+    (flight) motion: the phase for which the positions, put at the times of
+    the internal samples they came from, lie best on one quadratic.
+
+    Which internal sample a read returned changes only when the phase passes
+    a read time (modulo the internal period); between two such points every
+    sample time moves by the same amount, which the quadratic absorbs, so
+    the fit cannot tell phases inside one interval apart. The candidates are
+    therefore the midpoints of those intervals (at 8 kHz against exactly
+    10.4 kHz the reads repeat their pattern every 10 reads: ten intervals of
+    9.6 us, so the phase is known to +-4.8 us). Returns (phase, rms residual).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if len(t) < 8:
+        raise OnsetError("too few position samples to find the encoder's internal clock")
+    period = 1.0 / rate_hz
+    ref = t[0]
+    residues = np.sort(np.mod(t - ref, period))
+    edges = residues[np.concatenate(([True], np.diff(residues) > merge_s))]
+    nxt = np.concatenate((edges[1:], [edges[0] + period]))
+    mids = np.mod(0.5 * (edges + nxt), period)
+    phases = ref + mids
+    s = phases[:, None] + np.floor((t[None, :] - phases[:, None]) / period) * period - ref
+    s = s / _SCALE_S  # (G, n)
+    yy = y - y.mean()
+    n = s.shape[1]
+    a = np.stack((np.ones_like(s), s, s * s), axis=2)  # (G, n, 3)
+    ata = np.einsum("gni,gnj->gij", a, a)
+    aty = np.einsum("gni,n->gi", a, yy)
+    with np.errstate(all="ignore"):
+        p = np.linalg.solve(ata, aty[:, :, None])[:, :, 0]
+    r = yy[None, :] - np.einsum("gni,gi->gn", a, p)
+    rss = np.einsum("gn,gn->g", r, r)
+    rss[~np.isfinite(rss)] = np.inf
+    k = int(np.argmin(rss))
+    return float(phases[k]), float(np.sqrt(rss[k] / n))
