@@ -24,7 +24,8 @@ Parameters (all changeable at run time, e.g. ``ros2 param set
 reason): mass_kg (used until a condition arrives), filter_preset ("" = the
 spans below; "study" = 35 / 200; "default"), encoder_span_samples,
 force_span_samples, contact_threshold_n (0 = automatic), min_contact_s,
-min_flight_s, slow_speed_mps, rest_s, max_contact_s, setup, orifice, mode
+min_flight_s, slow_speed_mps, rest_s, max_contact_s, encoder_internal_rate_hz
+(10400; the AS5311's internal sampling, 0 = reads are instantaneous), setup, orifice, mode
 ("" = from the condition / the touch-down speed), report_period_s,
 idle_exit_s (0 = never; otherwise finish the open contact and exit once the
 streams have been silent this long after data came).
@@ -86,6 +87,11 @@ _PARAMETERS: dict[str, tuple[Any, str, str | None]] = {
     "slow_speed_mps": (_BASE.slow_speed_mps, "slower touch-downs are slow drops", "slow_speed_mps"),
     "rest_s": (_BASE.rest_s, "at rest this long in contact = no lift-off", "rest_s"),
     "max_contact_s": (_BASE.max_contact_s, "longest contact analysed", "max_contact_s"),
+    "encoder_internal_rate_hz": (
+        _BASE.encoder_internal_rate_hz,
+        "AS5311 internal sampling rate; 0 = reads are instantaneous",
+        "encoder_internal_rate_hz",
+    ),
     "setup": ("", "setup label; '' = from legdrop/condition", "setup"),
     "orifice": ("", "orifice; '' = from legdrop/condition", "orifice"),
     "mode": ("", "'' = from the touch-down speed; 'free' or 'slow'", "mode"),

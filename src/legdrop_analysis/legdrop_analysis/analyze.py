@@ -51,6 +51,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--contact-threshold-n", type=float, help="contact threshold, N (default automatic)"
     )
+    p.add_argument(
+        "--encoder-internal-rate-hz",
+        type=float,
+        help="AS5311 internal sampling rate (default 10400; 0 = reads are instantaneous)",
+    )
     p.add_argument("--setup", default="", help="setup label for every drop (default: condition)")
     p.add_argument("--orifice", default="", help="orifice for every drop (default: condition)")
     p.add_argument(
@@ -85,6 +90,8 @@ def settings_from(args: argparse.Namespace) -> AnalysisSettings:
         values["mass_kg"] = args.mass_kg
     if args.contact_threshold_n is not None:
         values["contact_threshold_n"] = args.contact_threshold_n
+    if args.encoder_internal_rate_hz is not None:
+        values["encoder_internal_rate_hz"] = args.encoder_internal_rate_hz
     return replace(AnalysisSettings(), **values)
 
 

@@ -145,6 +145,9 @@ class AnalysisSettings:
                 "contact_threshold_n must be >= 0 (0 = automatic),"
                 f" got {self.contact_threshold_n!r}"
             )
+        rate = self.encoder_internal_rate_hz
+        if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate >= 0):
+            raise SettingsError(f"encoder_internal_rate_hz must be >= 0, got {rate!r}")
         if not 0 < self.release_fraction <= 1:
             raise SettingsError(
                 f"release_fraction must be in (0, 1], got {self.release_fraction!r}"
