@@ -13,12 +13,13 @@
    and in wall time (arrival minus the moment the replay had published the
    data up to lift-off plus the look-ahead).
 
-The drops come from the closed-form leg of tests/analytic_drops.py (a linear
-spring with Coulomb friction and a viscous damper, sensor noise and
-quantisation): for speed, what matters is the sample rates and the number of
-contacts, not the leg model.
+The drops come from legdrop_sim (hydraulic_1214H free drops from 14 cm,
+each bouncing until the leg rests, then lifted back by hand: the
+simulator's campaign), or with ``--source closed-form`` from the
+closed-form leg of tests/analytic_drops.py (one bounce per drop, a denser
+bag).
 
-    .venv/bin/python bench/analyze_bag.py [--drops 100] [--live-s 20]
+    .venv/bin/python bench/analyze_bag.py [--drops 100] [--live-s 20] [--source sim]
 
 Note the machine's load average (printed): the machine is shared.
 """
@@ -53,11 +54,21 @@ def load() -> str:
     return "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def build_bag(folder: Path, drops: int) -> tuple[Path, float, int]:
-    seq = drop_sequence(Leg(k=2000.0, d=10.0, f0=1.5), drops=drops, bounces=1)
-    encoder, force = sample(seq, Sensors(), np.random.default_rng(1))
-    path = write_bag(folder / "bench", encoder, force, condition=CONDITION)
-    return path, seq.t_end - seq.pieces[0][0], len(encoder) + len(force)
+def build_bag(folder: Path, drops: int, source: str = "sim") -> tuple[Path, float, int]:
+    if source == "sim":
+        from legdrop_sim.campaign import simulate_campaign
+
+        run = simulate_campaign("hydraulic_1214H", "free", trials=drops, height_m=0.14, seed=1)
+        encoder, force = run.encoder_table(1.7e9), run.force_table(1.7e9)
+        condition = run.condition
+        data_s = run.duration_s
+    else:
+        seq = drop_sequence(Leg(k=2000.0, d=10.0, f0=1.5), drops=drops, bounces=1)
+        encoder, force = sample(seq, Sensors(), np.random.default_rng(1))
+        condition = CONDITION
+        data_s = seq.t_end - seq.pieces[0][0]
+    path = write_bag(folder / "bench", encoder, force, condition=condition)
+    return path, data_s, len(encoder) + len(force)
 
 
 def read_only(path: Path) -> float:
@@ -226,10 +237,16 @@ def main() -> int:
     parser.add_argument("--drops", type=int, default=100)
     parser.add_argument("--live-s", type=float, default=20.0)
     parser.add_argument("--repeat", type=int, default=3, help="offline runs (best and median)")
+    parser.add_argument(
+        "--source",
+        choices=["sim", "closed-form"],
+        default="sim",
+        help="drops of legdrop_sim (hydraulic_1214H, bouncing until rest) or the closed-form leg",
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="legdrop-bench-") as tmp:
         print(f"writing a {args.drops}-drop bag ...", flush=True)
-        path, data_s, samples = build_bag(Path(tmp), args.drops)
+        path, data_s, samples = build_bag(Path(tmp), args.drops, args.source)
         offline(path, data_s, samples, args.repeat)
         if args.live_s > 0:
             live(path, args.live_s)
