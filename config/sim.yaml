@@ -2,8 +2,7 @@
 #
 #   ros2 run legdrop_daq condition_node --ros-args --params-file config/sim.yaml
 #
-# Each section is read by the node of that name. The analysis node arrives
-# with its issue (4); its section holds the study's figures already.
+# Each section is read by the node of that name.
 
 condition_node:
   ros__parameters:
@@ -89,5 +88,7 @@ sim_node:
 analysis_node:
   ros__parameters:
     mass_kg: 0.408
-    encoder_span_samples: 35
-    force_span_samples: 200
+    filter_preset: ""         # "" = the spans below; "study" = 35 / 200
+    encoder_span_samples: 9
+    force_span_samples: 1
+    contact_threshold_n: 0.0  # automatic
