@@ -273,6 +273,62 @@ def test_a_jump_that_aliases_to_a_possible_step_cannot_be_seen():
     assert not jumps.any()
 
 
+def falling(t: np.ndarray, v0: float = -1.0) -> np.ndarray:
+    """Hip height in free fall from 0.4 m with initial velocity v0 (m/s)."""
+    return 0.4 + v0 * t - 0.5 * 9.81 * t * t
+
+
+@pytest.mark.parametrize("stall_s", [0.002, 0.005, 0.010])
+def test_a_stall_in_free_fall_keeps_the_count_by_predicting_the_travel(stall_s):
+    # 1.0 .. 1.3 m/s: a 10 ms stall is 12 mm of travel, six pole pairs
+    t = np.arange(400) / 8000.0
+    t = np.concatenate((t[:200], t[200:] + stall_s))
+    true = falling(t)
+    rng = np.random.default_rng(2)
+    unwrapper = as5311.Unwrapper()
+    strip, jumps = unwrapper.push(counts_of(true, rng.normal(0.0, 1.2, len(t))), t,
+                                  np.ones(len(t), bool))  # fmt: skip
+    error = strip * as5311.METRES_PER_COUNT - true
+    error -= error[0]
+    assert np.abs(error).max() < 8 * as5311.METRES_PER_COUNT  # no pole pair lost
+    assert not jumps.any()
+    assert unwrapper.predicted == 1
+
+
+def test_a_stall_across_two_blocks_predicts_from_the_earlier_block():
+    t = np.arange(300) / 8000.0
+    t[150:] += 0.006
+    true = falling(t, v0=-1.5)
+    counts = counts_of(true, np.zeros(len(t)))
+    unwrapper = as5311.Unwrapper()
+    first, _ = unwrapper.push(counts[:150], t[:150], np.ones(150, bool))
+    second, jumps = unwrapper.push(counts[150:], t[150:], np.ones(150, bool))
+    strip = np.concatenate((first, second)) * as5311.METRES_PER_COUNT
+    assert np.abs(strip - true - (strip[0] - true[0])).max() < 3 * as5311.METRES_PER_COUNT
+    assert not jumps.any()
+
+
+def test_after_a_stall_a_read_far_from_the_prediction_is_flagged():
+    t = np.arange(300) / 8000.0
+    t[150:] += 0.002
+    true = falling(t)
+    true[150:] += 0.7e-3  # a 0.7 mm jump that 10 g over the 2 ms stall cannot explain
+    _, jumps = as5311.Unwrapper().push(counts_of(true, np.zeros(300)), t, np.ones(300, bool))
+    assert jumps.tolist() == [i == 150 for i in range(300)]
+
+
+def test_reads_caught_up_in_a_burst_are_not_flagged_for_the_chips_own_step():
+    # After a stall the missed reads come 10 us apart; the chip's output still
+    # moves a whole internal period (96 us) of travel between two of them.
+    internal = np.arange(200) / as5311.INTERNAL_RATE_HZ
+    held = falling(internal, v0=-1.2)  # what the chip outputs, one value per period
+    t = np.concatenate((np.arange(20) / 8000.0, 0.0045 + np.arange(30) * 10e-6))
+    k = np.searchsorted(internal, t, side="right") - 1
+    _, jumps = as5311.Unwrapper().push(counts_of(held[k], np.zeros(len(t))), t,
+                                       np.ones(len(t), bool))  # fmt: skip
+    assert not jumps.any()
+
+
 def test_sine_motion_is_a_picklable_callable():
     import pickle
 

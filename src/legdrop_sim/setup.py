@@ -26,6 +26,7 @@ setup(
             "pattern_node = legdrop_sim.pattern_node:main",
             "sim_node = legdrop_sim.sim_node:main",
             "legdrop-sim = legdrop_sim.cli:main",
+            "legdrop-emulated-bench = legdrop_sim.emulated_bench:main",
         ],
     },
 )

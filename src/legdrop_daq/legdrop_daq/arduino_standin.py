@@ -11,6 +11,11 @@ the node's whole serial path runs.
   :class:`~legdrop_daq.force_channel.ForceCalibration` is given (then the
   counts are ``calibration.to_counts(force)``, with the ADC's quantisation
   and rails).
+- ``waveform_clock``: "device" (default) calls ``waveform`` with device time
+  as above; "host" calls it with the host clock's time (``clock()``, epoch
+  seconds by default) at which the sample is taken, so that a stand-in and
+  another emulated device can follow one simulated drop sequence on a
+  common time axis whatever the crystal error.
 - ``crystal_ppm``: how fast the device's clock runs against the host's
   (+100: its microsecond lasts 100 ppm less than the host's);
   ``micros_start_us``: its micros() when it starts (micros() wraps at 2**32
@@ -87,7 +92,11 @@ class ArduinoStandIn:
         burst_s: tuple[float, float] = (0.001, 0.004),
         clock: Callable[[], float] = time.time,
         seed: int = 0,
+        waveform_clock: str = "device",
     ) -> None:
+        if waveform_clock not in ("device", "host"):
+            raise StandInError(f"waveform_clock must be 'device' or 'host', got {waveform_clock!r}")
+        self.waveform_clock = waveform_clock
         if not burst_s[0] > 0 or burst_s[1] < burst_s[0]:
             raise StandInError(f"burst_s must be 0 < low <= high, got {burst_s}")
         self.waveform = waveform
@@ -265,7 +274,11 @@ class ArduinoStandIn:
             if t_us > now_us:
                 break
             seq = self._next_k - 1
-            counts = self._counts((t_us - self._boot_us) * 1e-6)
+            counts = self._counts(
+                self._host_s(t_us)
+                if self.waveform_clock == "host"
+                else (t_us - self._boot_us) * 1e-6
+            )
             self._rows.append((self.boots, seq, self._host_s(t_us), t_us, counts, int(listening)))
             if listening:
                 out += encode_frame(TYPE_SAMPLE, seq, t_us, counts)

@@ -333,10 +333,22 @@ class Unwrapper:
     about 0.37 mm, so travel between about 0.37 and 1.63 mm between two reads
     is caught.
 
+    After a stall (more than ``predict_after_s`` between two valid reads: a
+    busy machine, a run of invalid reads) the magnet may have travelled more
+    than half a pole pair: at 1.7 m/s that takes 0.6 ms. Then the wrap count
+    is chosen nearest to the position predicted from the velocity of the
+    reads before the stall (the hip's velocity is continuous; in free fall
+    the prediction is off by g dt^2 / 2, 0.5 mm after 10 ms), and the read
+    is flagged when it is further from the prediction than an acceleration
+    of ``max_accel_mps2`` (10 g; the bench's peak force is 6.3 body weights)
+    explains, or than the speed limit allows.
+
     Invalid reads (parity error, COF, OCF not ready) are skipped: they
     neither move nor reset the count. The first valid read gives strip
     position counts * 0.488 um, inside the first pole pair.
     """
+
+    _HISTORY = 64  # reads kept for the velocity before a stall
 
     def __init__(
         self,
@@ -344,12 +356,21 @@ class Unwrapper:
         max_speed_mps: float = MAX_TRACKING_SPEED_MPS,
         margin: float = 1.25,
         noise_counts: int = 16,
+        predict_after_s: float = 250e-6,
+        max_accel_mps2: float = 100.0,
+        velocity_window_s: float = 2e-3,
     ) -> None:
         self.max_counts_per_s = max_speed_mps * margin / METRES_PER_COUNT
         self.noise_counts = noise_counts
+        self.predict_after_s = predict_after_s
+        self.max_accel_counts = max_accel_mps2 / METRES_PER_COUNT
+        self.velocity_window_s = velocity_window_s
         self.last_counts: int | None = None  # unwrapped counts of the last valid read
         self.last_time_s: float = 0.0
+        self._hist_t = np.empty(0)
+        self._hist_c = np.empty(0)
         self.jumps = 0
+        self.predicted = 0  # reads unwrapped by prediction after a stall
 
     def push(
         self, counts: np.ndarray, times_s: np.ndarray, valid: np.ndarray
@@ -376,12 +397,68 @@ class Unwrapper:
         half = COUNTS_PER_POLE_PAIR // 2
         step = (step + half) % COUNTS_PER_POLE_PAIR - half
         dt = np.diff(np.concatenate((prev_t, t)))
-        limit = np.minimum(np.abs(dt) * self.max_counts_per_s + self.noise_counts, half - 1)
+        # The chip's output moves in steps of its internal period, so two reads
+        # a few us apart (caught up after a stall) may differ by a whole period.
+        span = np.maximum(np.abs(dt), 1.0 / INTERNAL_RATE_HZ)
+        limit = np.minimum(span * self.max_counts_per_s + self.noise_counts, half - 1)
         jumped = np.abs(step) > limit
         absolute = base + np.cumsum(step)
+        if self.last_counts is not None or len(c) > 1:
+            stalls = np.flatnonzero(dt > self.predict_after_s)
+            if self.last_counts is None:
+                stalls = stalls[stalls > 0]  # the very first read has nothing before it
+            for k in stalls:
+                self._predict(k, c=c, t=t, dt=dt, absolute=absolute, jumped=jumped)
         strip[idx] = absolute
         jump[idx] = jumped
         self.last_counts = int(absolute[-1])
         self.last_time_s = float(t[-1])
+        self._hist_t = np.concatenate((self._hist_t, t))[-self._HISTORY :]
+        self._hist_c = np.concatenate((self._hist_c, absolute.astype(np.float64)))[-self._HISTORY :]
         self.jumps += int(jumped.sum())
         return strip, jump
+
+    def _predict(
+        self,
+        k: int,
+        *,
+        c: np.ndarray,
+        t: np.ndarray,
+        dt: np.ndarray,
+        absolute: np.ndarray,
+        jumped: np.ndarray,
+    ) -> None:
+        """Re-unwrap read ``k`` (after a stall) from the velocity before it; shift
+        the reads after it with it."""
+        hist_t = np.concatenate((self._hist_t, t[:k]))[-self._HISTORY :]
+        hist_c = np.concatenate((self._hist_c, absolute[:k].astype(np.float64)))[-self._HISTORY :]
+        # Least squares over the last velocity_window_s: the chip holds each of
+        # its samples for ~96 us, and reads caught up after a stall come in a
+        # burst, so two reads alone say little about the speed.
+        # (If the window holds too short a span, after repeated stalls, the
+        # whole history is used.)
+        recent = hist_t >= hist_t[-1] - self.velocity_window_s
+        if hist_t[-1] - hist_t[recent][0] < 0.25 * self.velocity_window_s:
+            recent[:] = True
+        ht, hc = hist_t[recent], hist_c[recent]
+        previous = hc[-1]
+        velocity = 0.0
+        if len(ht) > 2 and ht[-1] > ht[0]:
+            tm = ht - ht.mean()
+            velocity = float(np.dot(tm, hc - hc.mean()) / np.dot(tm, tm))
+        predicted = previous + velocity * dt[k]
+        half = COUNTS_PER_POLE_PAIR // 2
+        offset = (int(c[k]) - round(predicted) + half) % COUNTS_PER_POLE_PAIR - half
+        chosen = round(predicted) + offset
+        absolute[k:] += chosen - absolute[k]
+        self.predicted += 1
+        # what the prediction cannot know: acceleration over the stall, the
+        # chip holding its sample up to one internal period, and the error of
+        # the velocity (a few percent over the window)
+        accel_limit = (
+            0.5 * self.max_accel_counts * dt[k] ** 2
+            + abs(velocity) * (1.0 / INTERNAL_RATE_HZ + 0.05 * dt[k])
+            + self.noise_counts
+        )
+        speed_limit = dt[k] * self.max_counts_per_s + self.noise_counts
+        jumped[k] = abs(offset) > min(accel_limit, half - 1) or abs(chosen - previous) > speed_limit

@@ -74,6 +74,42 @@ class SineMotion:
         return abs(2.0 * math.pi * self.frequency_hz * self.amplitude_m)
 
 
+class TrajectoryMotion:
+    """position_m(t) interpolated (linearly) in a sampled trajectory, held at its
+    ends: for driving the chip with a simulated drop sequence.
+
+    ``t_s`` (increasing) and ``position_m`` are the trajectory, ``start_s`` the
+    time of the motion's clock at which the trajectory's t = 0 falls. Plain
+    arrays, so it crosses a process boundary (picklable). Sample the
+    trajectory densely (e.g. 50 kHz): linear interpolation then errs by
+    (dt^2 / 8) |y''|, a fraction of a count for the accelerations of a drop.
+    """
+
+    def __init__(self, t_s: np.ndarray, position_m: np.ndarray, start_s: float = 0.0) -> None:
+        t = np.asarray(t_s, dtype=np.float64)
+        y = np.asarray(position_m, dtype=np.float64)
+        if t.ndim != 1 or t.shape != y.shape or len(t) < 2:
+            raise ValueError("a trajectory needs matching 1-D t_s and position_m of 2+ samples")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y)) and np.all(np.diff(t) > 0)):
+            raise ValueError("a trajectory needs finite values and strictly increasing t_s")
+        self.t_s, self.position_m, self.start_s = t, y, float(start_s)
+
+    @classmethod
+    def from_file(cls, path: str, start_s: float = 0.0) -> TrajectoryMotion:
+        """Read a trajectory from an .npz file with arrays ``t_s`` and ``position_m``."""
+        try:
+            with np.load(path) as data:
+                return cls(data["t_s"], data["position_m"], start_s)
+        except (OSError, KeyError, ValueError) as exc:
+            raise ValueError(f"emulated trajectory {path}: {exc}") from None
+
+    def __call__(self, t: float) -> float:
+        return float(np.interp(t - self.start_s, self.t_s, self.position_m))
+
+    def max_speed_mps(self) -> float:
+        return float(np.max(np.abs(np.diff(self.position_m) / np.diff(self.t_s))))
+
+
 class EmulatedChip:
     """One emulated AS5311 (see the module docstring)."""
 

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -47,7 +47,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from legdrop_daq import as5311
-from legdrop_daq.as5311_emulator import SineMotion
+from legdrop_daq.as5311_emulator import SineMotion, TrajectoryMotion
 from legdrop_daq.contract import (
     BATCH_PERIOD_S,
     BATCH_QOS,
@@ -126,11 +126,25 @@ class EncoderNode(Node):
         self.duration_s = declare_float(
             self, "duration_s", 0.0, "stop after this long; 0 = until Ctrl-C", minimum=0.0
         )
-        motion = SineMotion(
+        motion: Any = SineMotion(
             amplitude_m=declare_float(self, "emulated_amplitude_m", 0.006, "emulated motion"),
             frequency_hz=declare_float(self, "emulated_frequency_hz", 0.04, "emulated motion"),
             offset_m=declare_float(self, "emulated_offset_m", 0.0, "emulated motion"),
         )
+        trajectory = self.declare_parameter(
+            "emulated_trajectory", "",
+            ParameterDescriptor(description="emulated chip: .npz trajectory (t_s, position_m)"
+                                " to follow instead of the sine"),
+        ).value  # fmt: skip
+        trajectory_start_s = declare_float(
+            self, "emulated_start_s", 0.0,
+            "node-clock time (s) of the trajectory's t = 0; 0 = when the node starts",
+            minimum=0.0,
+        )  # fmt: skip
+        if trajectory:
+            if trajectory_start_s == 0.0:
+                trajectory_start_s = self.get_clock().now().nanoseconds * 1e-9
+            motion = TrajectoryMotion.from_file(trajectory, trajectory_start_s)
         bit_error_rate = declare_float(
             self, "emulated_bit_error_rate", 0.0, "emulated chip: bit flip probability", minimum=0.0
         )

@@ -1,0 +1,278 @@
+"""The whole bench without hardware: one simulated drop sequence through the real nodes.
+
+    legdrop-emulated-bench --setup S --mode free|slow --trials N [--height H]
+                           [--seed K] [--crystal-ppm P] [--truth FILE] [--ros-args ...]
+
+One campaign of the simulator (:func:`legdrop_sim.campaign.simulate_campaign`)
+drives both emulated devices at once, on one time axis (the host's clock):
+
+- the emulated AS5311 behind ``encoder_node``'s transfer interface
+  (``backend:=emulated``) follows the campaign's true hip height, written as
+  a dense trajectory file that the node reads (``emulated_trajectory``,
+  ``emulated_start_s``);
+- an Arduino stand-in (:mod:`legdrop_daq.arduino_standin`) on a real
+  pseudo-terminal samples the campaign's true ground force through the ADC
+  of the force channel (with noise), on its own crystal (``crystal_ppm``)
+  and with its own micros() start, and ``force_bridge_node`` reads it as it
+  reads /dev/ttyACM0;
+- ``condition_node`` publishes the campaign's condition.
+
+The three nodes are the real executables, each its own process, talking
+over DDS; whatever consumes legdrop/* (the analysis node, a recorder, a
+dashboard) sees the hardware topics. The campaign starts ``lead_s`` after
+the nodes are started (the leg hangs still until then); :attr:`truth` holds
+each drop's true figures with times on the host clock (epoch seconds), which
+is the clock of the sample stamps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from legdrop_daq.arduino_standin import ArduinoStandIn
+from legdrop_daq.force_channel import ForceCalibration
+from legdrop_sim.campaign import Campaign, DropTruth, simulate_campaign
+
+#: Calibration of the emulated force channel: 10 N per volt and an amplifier
+#: output of 0.25 V at 0 N, so that 5 V spans -2.5 N .. 47.5 N.
+EMULATED_CALIBRATION = ForceCalibration(newtons_per_volt=10.0, zero_n=2.5)
+
+_TIME_FIELDS = ("t_start_s", "t_touch_down_s", "t_mid_stance_s", "t_lift_off_s",
+                "t_peak_force_s", "t_rest_s", "t_end_s")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class EmulatedBenchConfig:
+    setup: str = "spring_only"
+    mode: str = "free"
+    trials: int = 3
+    height_m: float = 0.14
+    mass_kg: float = 0.408
+    seed: int = 0
+    #: the stand-in's crystal against the host's, and its micros() at start
+    crystal_ppm: float = 80.0
+    micros_start_us: int = 3_000_000_000
+    #: force noise before the ADC, RMS (N)
+    force_noise_n: float = 0.05
+    calibration: ForceCalibration = EMULATED_CALIBRATION
+    #: rate at which the true hip height is written for the emulated chip
+    trajectory_rate_hz: float = 50_000.0
+    #: time between starting the nodes and the campaign's t = 0
+    lead_s: float = 6.0
+    #: extra ROS arguments for every node (e.g. a namespace remap)
+    ros_args: tuple[str, ...] = ()
+
+
+def write_trajectory(campaign: Campaign, path: Path, rate_hz: float) -> None:
+    """The campaign's true hip height, sampled at ``rate_hz``, as .npz (t_s, position_m)."""
+    t = np.arange(0.0, campaign.duration_s + 1.0 / rate_hz, 1.0 / rate_hz)
+    np.savez(path, t_s=t, position_m=campaign.hip_height(t))
+
+
+class EmulatedBench:
+    """The emulated devices and the acquisition nodes of one campaign.
+
+    ``with EmulatedBench(config) as bench: bench.wait()``; the nodes are
+    stopped (SIGINT) when the block ends. ``bin_dir``: where the node
+    executables are (default: next to this Python, i.e. the venv's bin).
+    """
+
+    def __init__(
+        self,
+        config: EmulatedBenchConfig,
+        *,
+        workdir: str | os.PathLike[str] | None = None,
+        bin_dir: str | os.PathLike[str] | None = None,
+        log_dir: str | os.PathLike[str] | None = None,
+    ) -> None:
+        self.config = config
+        self._tmp = None if workdir else tempfile.TemporaryDirectory(prefix="legdrop-bench-")
+        self.workdir = Path(workdir or self._tmp.name)  # type: ignore[union-attr]
+        self.bin_dir = Path(bin_dir or Path(sys.executable).parent)
+        self.log_dir = Path(log_dir or self.workdir)
+        self.campaign = simulate_campaign(
+            config.setup, config.mode, config.trials, config.height_m,
+            mass_kg=config.mass_kg, seed=config.seed,
+        )  # fmt: skip
+        self.t0: float | None = None
+        self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        self.standin: ArduinoStandIn | None = None
+        self._rng = np.random.default_rng(config.seed + 1)
+
+    # -- the truth on the host clock
+
+    @property
+    def truth(self) -> list[DropTruth]:
+        """The campaign's drops with their times moved onto the host clock."""
+        if self.t0 is None:
+            raise RuntimeError("the bench has not started")
+        shifted = []
+        for drop in self.campaign.drops:
+            moved = {
+                name: (None if getattr(drop, name) is None else getattr(drop, name) + self.t0)
+                for name in _TIME_FIELDS
+            }
+            shifted.append(replace(drop, **moved))
+        return shifted
+
+    @property
+    def end_time(self) -> float:
+        assert self.t0 is not None
+        return self.t0 + self.campaign.duration_s
+
+    def hip_height(self, t_host: np.ndarray | float) -> np.ndarray:
+        assert self.t0 is not None
+        return self.campaign.hip_height(np.asarray(t_host) - self.t0)
+
+    def ground_force(self, t_host: np.ndarray | float) -> np.ndarray:
+        assert self.t0 is not None
+        return self.campaign.ground_force(np.asarray(t_host) - self.t0)
+
+    # -- running
+
+    def _force_at(self, t_host: float) -> float:
+        force = float(self.ground_force(t_host)[0])
+        return force + float(self._rng.normal(0.0, self.config.force_noise_n))
+
+    def _start(self, name: str, *params: str) -> None:
+        args = [str(self.bin_dir / name), "--ros-args", *self.config.ros_args]
+        for param in params:
+            args += ["-p", param]
+        log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed with the process
+        self.processes[name] = subprocess.Popen(
+            args, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ)
+        )
+        log.close()
+
+    def start(self) -> EmulatedBench:
+        cfg = self.config
+        self.t0 = time.time() + cfg.lead_s
+        trajectory = self.workdir / "hip_height.npz"
+        write_trajectory(self.campaign, trajectory, cfg.trajectory_rate_hz)
+        cal = cfg.calibration
+        self.standin = ArduinoStandIn(
+            self._force_at,
+            calibration=cal,
+            link=self.workdir / "ttyFORCE",
+            crystal_ppm=cfg.crystal_ppm,
+            micros_start_us=cfg.micros_start_us,
+            waveform_clock="host",
+            seed=cfg.seed,
+        ).start()
+        condition = self.campaign.condition
+        self._start(
+            "condition_node", f"setup:={condition.setup}", f"drop:={condition.drop}",
+            f"height_m:={condition.height_m or 0.0}", f"mass_kg:={condition.mass_kg}",
+        )  # fmt: skip
+        self._start(
+            "encoder_node", "backend:=emulated", f"emulated_trajectory:={trajectory}",
+            f"emulated_start_s:={self.t0!r}",
+        )  # fmt: skip
+        self._start(
+            "force_bridge_node", f"port:={self.standin.port}",
+            f"newtons_per_volt:={cal.newtons_per_volt!r}", f"zero_n:={cal.zero_n!r}",
+            f"adc_reference_v:={cal.adc_reference_v!r}",
+        )  # fmt: skip
+        return self
+
+    def failed(self) -> str | None:
+        """The name of a node process that has exited, if any."""
+        for name, process in self.processes.items():
+            if process.poll() is not None:
+                return name
+        return None
+
+    def wait(self, tail_s: float = 1.0) -> None:
+        """Sleep until the campaign has played out (plus ``tail_s``)."""
+        while time.time() < self.end_time + tail_s:
+            name = self.failed()
+            if name is not None:
+                raise RuntimeError(f"{name} exited: see {self.log_dir / (name + '.log')}")
+            time.sleep(0.1)
+
+    def stop(self) -> None:
+        for process in self.processes.values():
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+        for process in self.processes.values():
+            try:
+                process.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+        if self.standin is not None:
+            self.standin.stop()
+        if self._tmp is not None:
+            self._tmp.cleanup()
+
+    def __enter__(self) -> EmulatedBench:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args: list[str] = []
+    if "--ros-args" in argv:
+        k = argv.index("--ros-args")
+        argv, ros_args = argv[:k], argv[k + 1 :]
+    parser = argparse.ArgumentParser(
+        prog="legdrop-emulated-bench",
+        description="Run one simulated campaign through the real acquisition nodes.",
+    )
+    parser.add_argument("--setup", default="spring_only")
+    parser.add_argument("--mode", choices=("free", "slow"), default="free")
+    parser.add_argument("--trials", type=int, default=3)
+    parser.add_argument("--height", type=float, default=0.14)
+    parser.add_argument("--mass", type=float, default=0.408)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--crystal-ppm", type=float, default=80.0)
+    parser.add_argument("--truth", help="write the drops' truth (host-clock times) as JSON")
+    args = parser.parse_args(argv)
+    config = EmulatedBenchConfig(
+        setup=args.setup, mode=args.mode, trials=args.trials, height_m=args.height,
+        mass_kg=args.mass, seed=args.seed, crystal_ppm=args.crystal_ppm,
+        ros_args=tuple(ros_args),
+    )  # fmt: skip
+    try:
+        bench = EmulatedBench(config)
+    except ValueError as exc:
+        print(f"legdrop-emulated-bench: {exc}", file=sys.stderr)
+        return 2
+    print(
+        f"legdrop-emulated-bench: {args.trials} {args.mode} drops of {args.setup},"
+        f" {bench.campaign.duration_s:.1f} s, starting in {config.lead_s:g} s", flush=True,
+    )  # fmt: skip
+    try:
+        with bench:
+            if args.truth:
+                Path(args.truth).write_text(
+                    json.dumps([d.to_dict() for d in bench.truth], indent=1) + "\n"
+                )
+            bench.wait()
+    except KeyboardInterrupt:
+        return 130
+    except RuntimeError as exc:
+        print(f"legdrop-emulated-bench: {exc}", file=sys.stderr)
+        return 1
+    for drop in bench.campaign.drops:
+        loop = "" if drop.e_loop_j is None else f", loop {drop.e_loop_j * 1e3:.1f} mJ"
+        print(f"  drop {drop.trial}: dissipated {drop.e_dissipated_j * 1e3:.1f} mJ{loop}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
