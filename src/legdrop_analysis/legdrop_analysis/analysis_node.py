@@ -13,7 +13,9 @@ and publishes for each contact
   max_compression_m, peak_force_n, peak_force_bw, contact_time_s,
   touch_down_speed_mps, t_touch_down_s, ...; "none" where a figure does not
   exist, e.g. e_effective_j without lift-off);
-- legdrop/work_loop: the M x 2 table compression_m, force_n (TD to LO);
+- legdrop/work_loop: the M x 2 table compression_m, force_n (TD to LO),
+  published right after its drop message, whose ``work_loop_points`` says
+  how many rows it has (:mod:`legdrop_analysis.drop_messages` pairs them);
 
 and its own health on /diagnostics once a second. Stamps come from the
 samples, so use_sim_time and bag replay need nothing special; a jump back in
@@ -252,7 +254,12 @@ class AnalysisNode(Node):
         self.analyser.notes.clear()
         watermark = min(self.analyser.encoder.covered_until, self.analyser.force.covered_until)
         for result in results:
-            extra: dict[str, Any] = {"stream_time_at_publish_s": watermark}
+            extra: dict[str, Any] = {
+                "stream_time_at_publish_s": watermark,
+                # pairs the loop on legdrop/work_loop with this message
+                # (legdrop_analysis.drop_messages)
+                "work_loop_points": 0 if result.loop is None else len(result.loop.t),
+            }
             t_end = result.figures.get("t_lift_off_s")
             if t_end is not None:
                 self._last_latency = watermark - t_end

@@ -1,0 +1,218 @@
+"""The whole bench without hardware (issue 7): simulated drops through the real nodes.
+
+One module-scoped session runs, as a lab would on a bench, four campaigns
+one after the other: 10 free and 10 slow drops of spring_only and of
+hydraulic_1214H. For each, legdrop_sim.emulated_bench drives the emulated
+AS5311 behind the real encoder_node and an Arduino stand-in on a pty behind
+the real force_bridge_node (its crystal 80 ppm fast and its micros() near
+the wrap), with condition_node; one analysis_node process runs through all
+four. The test process listens to the batch streams and to the analysis's
+results over DDS, and compares them with the simulator's truth.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
+from std_msgs.msg import Float64MultiArray
+
+from legdrop_analysis.composition import compose
+from legdrop_analysis.drop_messages import figures_of, results_from_messages
+from legdrop_analysis.stream_health import StreamHealth
+from legdrop_daq.contract import (
+    BATCH_QOS,
+    DROP_TOPIC,
+    ENCODER,
+    FORCE,
+    RESULT_QOS,
+    WORK_LOOP,
+    WORK_LOOP_TOPIC,
+    rclpy_qos,
+)
+from legdrop_daq.ros_sandbox import spin_until
+from legdrop_sim.emulated_bench import EmulatedBench, EmulatedBenchConfig
+
+BIN = Path(sys.executable).parent
+CAMPAIGNS = [
+    ("spring_only", "free"),
+    ("spring_only", "slow"),
+    ("hydraulic_1214H", "free"),
+    ("hydraulic_1214H", "slow"),
+]
+TRIALS = int(os.environ.get("LEGDROP_BENCH_TRIALS", "10"))
+# four campaigns in real time: about five minutes
+pytestmark = pytest.mark.timeout(1200)
+
+
+class Session:
+    def __init__(self) -> None:
+        self.truth = {}  # (setup, mode) -> [DropTruth] on the host clock
+        self.health = {}  # (setup, mode, stream) -> StreamHealth
+        self.drops = []  # legdrop/drop messages in arrival order
+        self.loops = []  # legdrop/work_loop tables in arrival order
+        self.logs = {}
+        self.forces = {}  # (setup, mode) -> ([force tables], true ground force of host time)
+
+
+@pytest.fixture(scope="module")
+def session(ros, tmp_path_factory):
+    from rclpy.node import Node
+
+    tmp = tmp_path_factory.mktemp("emulated_bench")
+    out = Session()
+    log = open(tmp / "analysis_node.log", "wb")  # noqa: SIM115 - closed below
+    analysis = subprocess.Popen(
+        [str(BIN / "analysis_node")], stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ)
+    )
+    node = Node("legdrop_bench_listener")
+    current = {"key": None}
+
+    def on_batch(stream, msg):
+        key = current["key"]
+        if key is not None:
+            table = stream.from_msg(msg)
+            out.health[(*key, stream.name)].update(table)
+            if stream is FORCE:
+                out.forces[key][0].append(table)
+
+    for stream in (ENCODER, FORCE):
+        node.create_subscription(
+            Float64MultiArray, stream.topic, lambda m, s=stream: on_batch(s, m),
+            rclpy_qos(BATCH_QOS),
+        )  # fmt: skip
+    node.create_subscription(DiagnosticStatus, DROP_TOPIC, out.drops.append, rclpy_qos(RESULT_QOS))
+    node.create_subscription(
+        Float64MultiArray, WORK_LOOP_TOPIC, lambda m: out.loops.append(WORK_LOOP.from_msg(m)),
+        rclpy_qos(RESULT_QOS),
+    )  # fmt: skip
+    try:
+        for seed, (setup, mode) in enumerate(CAMPAIGNS, start=1):
+            key = (setup, mode)
+            for stream in (ENCODER, FORCE):
+                out.health[(*key, stream.name)] = StreamHealth(stream)
+            config = EmulatedBenchConfig(setup=setup, mode=mode, trials=TRIALS, seed=seed)
+            workdir = tmp / f"{setup}-{mode}"
+            workdir.mkdir()
+            bench = EmulatedBench(config, workdir=workdir)
+            bench.start()
+            try:
+                out.forces[key] = ([], bench.ground_force)
+                out.truth[key] = bench.truth
+                current["key"] = key
+                end = bench.end_time + 1.5
+                spin_until(
+                    [node],
+                    lambda end=end, bench=bench: time.time() > end or bench.failed() is not None,
+                    end - time.time() + 10,
+                )
+                failed = bench.failed()
+                assert failed is None, (workdir / f"{failed}.log").read_text()[-3000:]
+            finally:
+                # Stop the nodes while listening: at Ctrl-C the encoder node
+                # publishes what its ring still holds, and it belongs to this
+                # campaign.
+                stopper = threading.Thread(target=bench.stop)
+                stopper.start()
+                spin_until([node], lambda stopper=stopper: not stopper.is_alive(), 60.0)
+                spin_until([node], lambda: False, 1.0)
+                current["key"] = None
+            for name in ("encoder_node", "force_bridge_node"):
+                out.logs[(*key, name)] = (workdir / f"{name}.log").read_text()
+        # the last results come within the analysis's look-ahead
+        spin_until([node], lambda: False, 2.0)
+    finally:
+        node.destroy_node()
+        analysis.send_signal(signal.SIGINT)
+        try:
+            analysis.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            analysis.kill()
+        log.close()
+    out.logs["analysis_node"] = (tmp / "analysis_node.log").read_text()
+    return out
+
+
+def first_contacts(session, setup, mode):
+    """(truth, figures) of each simulated drop, matched by touch-down time."""
+    results = [figures_of(m) for m in session.drops]
+    pairs = []
+    for truth in session.truth[(setup, mode)]:
+        near = [
+            f for f in results
+            if f["bounce"] == 0 and abs(f["t_touch_down_s"] - truth.t_touch_down_s) < 0.05
+        ]  # fmt: skip
+        pairs.append((truth, near))
+    return pairs
+
+
+@pytest.mark.parametrize(("setup", "mode"), CAMPAIGNS)
+def test_every_sample_crossed_without_a_gap(session, setup, mode):
+    for stream, rate in ((ENCODER, 8000.0), (FORCE, 1000.0)):
+        health = session.health[(setup, mode, stream.name)]
+        assert health.samples > 0
+        assert health.gaps == 0 and health.duplicates == 0 and health.out_of_order == 0, (
+            health.summary()
+        )
+        assert health.rate_hz == pytest.approx(rate, rel=2e-3)
+
+
+@pytest.mark.parametrize(("setup", "mode"), CAMPAIGNS)
+def test_every_drop_is_found_once(session, setup, mode):
+    pairs = first_contacts(session, setup, mode)
+    assert len(pairs) == TRIALS
+    for truth, near in pairs:
+        assert len(near) == 1, (truth.trial, len(near), session.logs["analysis_node"][-2000:])
+        assert near[0]["setup"] == setup
+        assert near[0]["mode"] == mode
+
+
+@pytest.mark.parametrize(("setup", "mode"), CAMPAIGNS)
+def test_effective_energy_is_the_true_loop_within_one_percent(session, setup, mode):
+    errors = []
+    for truth, near in first_contacts(session, setup, mode):
+        (got,) = near
+        errors.append(got["e_effective_j"] / truth.e_loop_j - 1.0)
+    errors = np.array(errors)
+    print(f"{setup} {mode}: E_effective / true loop - 1: mean {errors.mean() * 100:+.2f} %,"
+          f" worst {np.abs(errors).max() * 100:.2f} %")  # fmt: skip
+    assert np.abs(errors).max() < 0.01
+
+
+def test_composition_recovers_the_true_friction_and_impact_within_2_mj(session):
+    rows = {row.setup: row for row in compose(results_from_messages(session.drops, session.loops))}
+    for setup in ("spring_only", "hydraulic_1214H"):
+        free = session.truth[(setup, "free")]
+        friction = np.mean([d.e_cfriction_j for d in free])
+        row = rows[setup]
+        print(f"{setup}: E_cfriction {row.e_cfriction.mean * 1e3:.2f} mJ, true"
+              f" {friction * 1e3:.2f} mJ")  # fmt: skip
+        assert abs(row.e_cfriction.mean - friction) < 2e-3
+    impact = np.mean([d.e_impact_loop_j for d in session.truth[("spring_only", "free")]])
+    got = rows["spring_only"].e_impact.mean
+    print(f"E_impact {got * 1e3:.2f} mJ, true {impact * 1e3:.2f} mJ")
+    assert abs(got - impact) < 2e-3
+
+
+def test_force_and_position_stay_aligned_across_the_two_device_clocks(session):
+    # The stand-in's crystal runs 80 ppm fast and its micros() starts near the
+    # wrap; the bridge maps its clock onto the node clock. The force samples,
+    # at their stamps, must match the true ground force at the same instant:
+    # the lag that fits them best is found on a 50 us grid.
+    for key, (tables, ground_force) in session.forces.items():
+        force = np.concatenate(tables)
+        good = force[:, 3] == 0
+        t, f = force[good, 1], force[good, 2]
+        lags = np.arange(-1e-3, 1e-3 + 1e-9, 5e-5)
+        rms = [np.sqrt(np.mean((f - ground_force(t + lag)) ** 2)) for lag in lags]
+        best = lags[int(np.argmin(rms))]
+        print(f"{key}: best lag {best * 1e6:+.0f} us, rms {min(rms):.3f} N")
+        assert abs(best) <= 3e-4, key
