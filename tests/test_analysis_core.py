@@ -335,7 +335,10 @@ def test_gaps_duplicates_and_flagged_samples_are_counted_and_attached_to_the_dro
     in_contact_e = np.flatnonzero((te > truth.t_td + 0.01) & (te < truth.t_td + 0.02))
     in_contact_f = np.flatnonzero((tf > truth.t_td + 0.01) & (tf < truth.t_lo - 0.01))
     encoder = np.delete(encoder, in_contact_e[:5], axis=0)  # a gap of 5
-    encoder[in_contact_e[20], 3] = float(EncoderFlag.LATE)
+    encoder[in_contact_e[20], 3] = float(EncoderFlag.PARITY_ERROR)
+    encoder[in_contact_e[20], 2] = np.nan  # a parity error carries no position
+    # a late read keeps its position and stamp: counted by the health, used
+    encoder[in_contact_e[30], 3] = float(EncoderFlag.LATE)
     force[in_contact_f[3], 3] = float(ForceFlag.SATURATED)
     force = np.insert(force, in_contact_f[8], force[in_contact_f[8]], axis=0)  # a duplicate
     analyser = DropAnalyser(AnalysisSettings())
@@ -346,6 +349,7 @@ def test_gaps_duplicates_and_flagged_samples_are_counted_and_attached_to_the_dro
     assert first["level"] == "WARN" and "samples lost" in first["message"]
     assert second["level"] == "OK"
     assert analyser.force.health.duplicates == 1
+    assert analyser.encoder.health.flagged == 2
     # the energies survive a few missing samples
     assert first["e_effective_j"] == pytest.approx(truth.energy, rel=0.005)
 

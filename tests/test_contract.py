@@ -79,6 +79,14 @@ def test_flag_bits_are_those_of_the_design():
     assert {f.name: int(f) for f in ForceFlag} == {"SAMPLES_LOST": 1, "SATURATED": 2}
 
 
+def test_unusable_flags_are_the_ones_after_which_a_value_is_wrong():
+    # parity, COF, LIN and OCF = 0 make an AS5311 reading invalid (DESIGN.md 1);
+    # a late read, or a field warning on its own, leaves a right value
+    assert ENCODER.unusable_flags == 1 | 2 | 4 | 32
+    # an ADC at its rail may hide the force; "samples lost before" does not
+    assert FORCE.unusable_flags == 2
+
+
 def test_batch_qos_is_reliable_keep_last_with_depth_of_at_least_100():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 

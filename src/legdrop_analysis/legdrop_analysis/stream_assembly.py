@@ -11,8 +11,12 @@ then
 - a kept sample whose stamp does not increase on the previous kept one is
   dropped as well (counted as ``stamps_not_increasing``): the analysis
   interpolates in time and needs strictly increasing stamps;
-- a flagged sample (flags != 0) is excluded from the computation; its stamp
-  is remembered so that a drop can say how many it lost;
+- a sample with a flag of the stream's ``unusable_flags`` (a parity error,
+  COF, LIN, OCF not ready; a saturated ADC) is excluded from the computation;
+  its stamp is remembered so that a drop can say how many it lost. The
+  other flags (read late, samples lost before, a field warning) mark samples
+  whose value and stamp are right: they are counted by the stream health and
+  used;
 - every gap is remembered with the stamps on both sides (``health.gap_log``).
 
 The series holds (stamp, value) of good samples in index order. Memory is
@@ -69,7 +73,7 @@ class SampleSeries:
         if not len(table):
             return 0
         rows = table[fresh]
-        flagged = rows[:, FLAGS] != 0
+        flagged = (rows[:, FLAGS].astype(np.int64) & self.stream.unusable_flags) != 0
         if flagged.any():
             self._flagged.extend(rows[flagged, STAMP].tolist())
             rows = rows[~flagged]

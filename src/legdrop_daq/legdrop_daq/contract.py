@@ -390,12 +390,18 @@ class BatchStream(TableLayout):
     - stamp_s: sample time in seconds on the publishing node's ROS clock;
     - value: calibrated measurement; may be NaN only in a flagged sample;
     - flags: bit field of :attr:`flag_type`, 0 = good sample.
+
+    :attr:`unusable_flags` are the bits after which the value must not be
+    used (a parity error, a saturated ADC); the other bits describe a sample
+    whose value and stamp are right (read late, samples lost before it, a
+    field-strength warning), which a consumer counts but may use.
     """
 
     topic: str = ""
     unit: str = ""
     rate_hz: float = 0.0
     flag_type: type[enum.IntFlag] = enum.IntFlag
+    unusable_flags: int = 0
 
     @property
     def value_column(self) -> str:
@@ -472,6 +478,12 @@ ENCODER = BatchStream(
     unit="m",
     rate_hz=8000.0,
     flag_type=EncoderFlag,
+    unusable_flags=int(
+        EncoderFlag.PARITY_ERROR
+        | EncoderFlag.CORDIC_OVERFLOW
+        | EncoderFlag.LINEARITY_ALARM
+        | EncoderFlag.OFFSET_NOT_READY
+    ),
 )
 
 FORCE = BatchStream(
@@ -481,6 +493,7 @@ FORCE = BatchStream(
     unit="N",
     rate_hz=1000.0,
     flag_type=ForceFlag,
+    unusable_flags=int(ForceFlag.SATURATED),
 )
 
 #: legdrop/work_loop: M x 2, filtered compression and force from TD to LO.
