@@ -82,6 +82,7 @@ sim_node:
       overdamped: {viscous_nspm: 1500.0, coulomb_n: 1.0}
     # sim_node only
     speed: 1.0                # > 1: faster than real time, publishing /clock
+    start_time_s: 0.0         # stamp of the campaign start; 0 = the node clock at start
     wait_for_subscribers: 0
     dashboard_rate_hz: 100.0
 

@@ -1,59 +1,45 @@
 #!/usr/bin/env python3
-"""make demo: legdrop nodes as separate processes, talking over DDS.
+"""make demo: a short simulated campaign through the live analysis.
 
-First the transport:
-- condition_node (legdrop_daq) publishes the condition of config/sim.yaml;
-- stream_monitor_node (legdrop_analysis) subscribes to both batch streams
-  and the condition, prints what came through and checks it is whole;
-- pattern_node (legdrop_sim) publishes DEMO_SECONDS of the test pattern on
-  legdrop/encoder/samples (8 kHz) and legdrop/force/samples (1 kHz).
+- analysis_node (legdrop_analysis) runs with use_sim_time;
+- sim_node (legdrop_sim) publishes, one campaign after the other on one
+  simulated clock and faster than real time (with /clock), a few free and
+  slow drops of two setups on the hardware topics, as the encoder node, the
+  force bridge and the condition node would;
+- this script listens to legdrop/drop and legdrop/work_loop, prints each
+  drop's energies as the analysis publishes them next to the simulator's
+  true loop area, and at the end prints the composition table (DESIGN.md 2)
+  and writes the work-loop plots to demo-output/ (or --out).
 
-Then the simulated bench:
-- sim_node (legdrop_sim) publishes SIM_TRIALS drops of SIM_SETUP in real time,
-  as the encoder node, the force bridge and the condition node would, with
-  the condition of the drops;
-- stream_monitor_node checks that every sample arrived, and the demo prints
-  the true energies of the simulated drops (the analysis comes with issue 4).
-
-With ``--install-base DIR`` it starts the executables of a colcon install
-(DIR/<package>/lib/<package>/<node>, where ``ros2 run`` finds them) instead
-of the virtual environment's commands; .ci/run uses this to prove the colcon
-install.
-
-The demo runs in a private ROS 2 session (own domain ID, discovery on this
-machine only) and exits 0 when every sample arrived, in both parts: the
-exact count, no gap, no duplicate, no rejected batch, and the condition.
+All of it runs in a private ROS 2 session (own domain ID, discovery on this
+machine only). Exit status 0 when every simulated drop was found and
+analysed. With ``--install-base DIR`` it starts the executables of a colcon
+install (DIR/<package>/lib/<package>/<node>, where ``ros2 run`` finds them);
+.ci/run uses this to prove the colcon install.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import os
 import signal
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
-
-from legdrop_daq.contract import ENCODER, FORCE
-from legdrop_daq.ros_sandbox import reserve_domain_id, sandbox_env
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-PARAMS = ["--ros-args", "--params-file", str(ROOT / "config" / "sim.yaml")]
-DEMO_SECONDS = 3.0
-TIMEOUT_S = 60.0
-SIM_SETUP = "hydraulic_1214H"
-SIM_TRIALS = 1
-SIM_SEED = 1
-
-
-NODES = {
-    "condition_node": "legdrop_daq",
-    "stream_monitor_node": "legdrop_analysis",
-    "pattern_node": "legdrop_sim",
-    "sim_node": "legdrop_sim",
-}
+#: (setup, mode, trials): spring_only gives E_impact, the damper E_viscous.
+CAMPAIGN = (
+    ("spring_only", "free", 3),
+    ("spring_only", "slow", 2),
+    ("hydraulic_1214H", "free", 3),
+    ("hydraulic_1214H", "slow", 2),
+)
+SPEED = 4.0
+NODES = {"sim_node": "legdrop_sim", "analysis_node": "legdrop_analysis"}
 
 
 def executable(name: str, install_base: Path | None) -> Path:
@@ -63,16 +49,26 @@ def executable(name: str, install_base: Path | None) -> Path:
     return install_base / package / "lib" / package / name
 
 
-def start(
-    name: str, *extra: str, env: dict[str, str], install_base: Path | None
-) -> subprocess.Popen[bytes]:
+def start(name: str, args: list[str], install_base: Path | None, log: Path) -> subprocess.Popen:
     path = executable(name, install_base)
     if not path.exists():
         raise FileNotFoundError(f"demo: no executable {path}")
-    return subprocess.Popen([str(path), *PARAMS, *extra], env=env)
+    with open(log, "wb") as out:
+        return subprocess.Popen(
+            [str(path), "--ros-args", *args], stdout=out, stderr=subprocess.STDOUT,
+            env=dict(os.environ),
+        )  # fmt: skip
 
 
-def stop(process: subprocess.Popen[bytes]) -> None:
+def params(**values: object) -> list[str]:
+    """``-p name:=value`` arguments."""
+    out: list[str] = []
+    for name, value in values.items():
+        out += ["-p", f"{name}:={value}"]
+    return out
+
+
+def stop(process: subprocess.Popen) -> None:
     if process.poll() is None:
         process.send_signal(signal.SIGINT)
         try:
@@ -82,162 +78,121 @@ def stop(process: subprocess.Popen[bytes]) -> None:
             process.wait()
 
 
-def check_summary(
-    summary_path: Path, expected: dict[str, int], what: str, monitor_status: int
-) -> dict | None:
-    """The monitor's summary if every expected sample and the condition arrived."""
-    if not summary_path.exists():
-        print(f"demo: FAILED, the stream monitor wrote no summary ({what})", file=sys.stderr)
-        return None
-    summary = json.loads(summary_path.read_text())
-    problems = []
-    for stream in (ENCODER, FORCE):
-        figures = summary["streams"][stream.name]
-        if figures["samples"] != expected[stream.name] or not figures["intact"]:
-            problems.append(
-                f"{stream.name}: {figures['samples']} of {expected[stream.name]} samples,"
-                f" {figures['missing_samples']} missing, {figures['duplicates']} duplicates,"
-                f" {figures['rejected_batches']} rejected batches"
-            )
-    if summary["condition"] is None:
-        problems.append("no condition arrived")
-    if problems or monitor_status != 0:
-        print(
-            f"demo: FAILED ({what}): " + "; ".join(problems or ["the monitor reported a problem"]),
-            file=sys.stderr,
-        )
-        return None
-    return summary
-
-
-def run_pattern(env: dict[str, str], tmp: Path, install_base: Path | None) -> bool:
-    summary_path = tmp / "summary.json"
-    processes = []
-    try:
-        processes.append(start("condition_node", env=env, install_base=install_base))
-        monitor = start(
-            "stream_monitor_node",
-            "-p",
-            "idle_exit_s:=1.0",
-            "-p",
-            f"duration_s:={TIMEOUT_S}",
-            "-p",
-            f"summary_path:={summary_path}",
-            env=env,
-            install_base=install_base,
-        )
-        processes.append(monitor)
-        pattern = start(
-            "pattern_node",
-            "-p",
-            f"duration_s:={DEMO_SECONDS}",
-            "-p",
-            "wait_for_subscribers:=1",
-            env=env,
-            install_base=install_base,
-        )
-        processes.append(pattern)
-        pattern.wait(timeout=TIMEOUT_S)
-        monitor_status = monitor.wait(timeout=TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        print(f"demo: FAILED, the nodes did not finish within {TIMEOUT_S:g} s", file=sys.stderr)
-        return False
-    finally:
-        for process in reversed(processes):
-            stop(process)
-    expected = {s.name: round(DEMO_SECONDS * s.rate_hz) for s in (ENCODER, FORCE)}
-    summary = check_summary(summary_path, expected, "test pattern", monitor_status)
-    if summary is None:
-        return False
-    enc, frc = summary["streams"]["encoder"], summary["streams"]["force"]
-    print(
-        f"demo: OK: {enc['samples']} encoder samples ({enc['rate_from_stamps_hz']:.2f} Hz)"
-        f" and {frc['samples']} force samples ({frc['rate_from_stamps_hz']:.2f} Hz) crossed"
-        " DDS between separate processes, none lost, and the condition with them.",
-        flush=True,
-    )
-    return True
-
-
-def run_simulator(env: dict[str, str], tmp: Path, install_base: Path | None) -> bool:
-    from legdrop_sim.campaign import simulate_campaign
-    from legdrop_sim.config import config_from_parameters, load_parameter_file
-
-    # the same campaign in this process: its truth, and the sample counts to expect
-    config = config_from_parameters(load_parameter_file(ROOT / "config" / "sim.yaml"))
-    model = simulate_campaign(SIM_SETUP, "free", SIM_TRIALS, 0.14, seed=SIM_SEED, config=config)
-    summary_path = tmp / "summary_sim.json"
-    processes = []
-    try:
-        monitor = start(
-            "stream_monitor_node",
-            "-p",
-            "idle_exit_s:=1.0",
-            "-p",
-            f"duration_s:={TIMEOUT_S}",
-            "-p",
-            f"summary_path:={summary_path}",
-            env=env,
-            install_base=install_base,
-        )
-        processes.append(monitor)
-        sim = start(
-            "sim_node",
-            "-p",
-            f"setup:={SIM_SETUP}",
-            "-p",
-            f"trials:={SIM_TRIALS}",
-            "-p",
-            f"seed:={SIM_SEED}",
-            "-p",
-            "wait_for_subscribers:=1",
-            env=env,
-            install_base=install_base,
-        )
-        processes.append(sim)
-        sim_status = sim.wait(timeout=TIMEOUT_S)
-        monitor_status = monitor.wait(timeout=TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        print(f"demo: FAILED, the simulator did not finish within {TIMEOUT_S:g} s", file=sys.stderr)
-        return False
-    finally:
-        for process in reversed(processes):
-            stop(process)
-    if sim_status != 0:
-        print(f"demo: FAILED, sim_node exited with status {sim_status}", file=sys.stderr)
-        return False
-    expected = {"encoder": len(model.encoder), "force": len(model.force)}
-    if check_summary(summary_path, expected, "simulator", monitor_status) is None:
-        return False
-    print(
-        f"demo: OK: sim_node published {SIM_TRIALS} simulated drop(s) of {SIM_SETUP}:"
-        f" {expected['encoder']} encoder and {expected['force']} force samples over"
-        f" {model.duration_s:.2f} s, none lost. The model's truth:",
-        flush=True,
-    )
-    for d in model.drops:
-        print(
-            f"  drop {d.trial}: E_T {d.e_total_j * 1e3:.1f} mJ, work loop {d.e_loop_j * 1e3:.1f} mJ"
-            f" = Coulomb friction {d.e_cfriction_j * 1e3:.1f} + impact"
-            f" {d.e_impact_loop_j * 1e3:.1f} + viscous {d.e_viscous_j * 1e3:.1f} mJ;"
-            f" peak force {d.peak_force_n:.1f} N",
-            flush=True,
-        )
-    return True
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--install-base", type=Path, help="a colcon install folder")
-    install_base = parser.parse_args().install_base
+    parser.add_argument("--out", type=Path, default=Path("demo-output"), help="plots folder")
+    options = parser.parse_args()
+
+    from legdrop_daq.ros_sandbox import reserve_domain_id, sandbox_env
+
     with reserve_domain_id() as lease, tempfile.TemporaryDirectory(prefix="legdrop-demo-") as tmp:
-        env = sandbox_env(lease.domain_id, Path(tmp) / "ros_log")
+        os.environ.update(sandbox_env(lease.domain_id, Path(tmp) / "ros_log"))
         print(f"demo: ROS_DOMAIN_ID={lease.domain_id}, discovery on this machine only", flush=True)
-        if not run_pattern(env, Path(tmp), install_base):
-            return 1
-        if not run_simulator(env, Path(tmp), install_base):
-            return 1
-        return 0
+        return run(Path(tmp), options.install_base, options.out)
+
+
+def run(tmp: Path, install_base: Path | None, out: Path) -> int:
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray
+
+    from legdrop_analysis.analyze import composition_table
+    from legdrop_analysis.composition import compose
+    from legdrop_analysis.drop_messages import figures_of, results_from_messages
+    from legdrop_analysis.offline import AnalysedDrop
+    from legdrop_analysis.plots import write_plots
+    from legdrop_daq.contract import DROP_TOPIC, RESULT_QOS, WORK_LOOP, WORK_LOOP_TOPIC, rclpy_qos
+    from legdrop_daq.ros_sandbox import spin_until
+    from legdrop_sim.campaign import simulate_campaign
+
+    rclpy.init()
+    node = rclpy.create_node("legdrop_demo")
+    drops, loops, clock = [], [], {"t": 0.0}
+    truth = {}  # t_touch_down (stamp clock) -> true loop area
+
+    def on_drop(msg):
+        drops.append(msg)
+        f = figures_of(msg)
+        line = f"  drop {f['index']}" + (f" bounce {f['bounce']}" if f["bounce"] else "")
+        line += f" ({f['setup']}, {f['mode']}): "
+        if f["e_effective_j"] is None:
+            line += f"no lift-off, E_loading {f['e_loading_j'] * 1e3:.1f} mJ"
+        else:
+            line += (
+                f"E_effective {f['e_effective_j'] * 1e3:6.1f} mJ  (loading"
+                f" {f['e_loading_j'] * 1e3:.1f}, return {f['e_return_j'] * 1e3:.1f}),"
+                f" peak {f['peak_force_bw']:.1f} BW"
+            )
+        true = [e for t, e in truth.items() if abs(t - f["t_touch_down_s"]) < 0.05]
+        if f["bounce"] == 0 and true and true[0] is not None:
+            line += f"  [simulator's true loop {true[0] * 1e3:.1f} mJ]"
+        print(line, flush=True)
+
+    node.create_subscription(DiagnosticStatus, DROP_TOPIC, on_drop, rclpy_qos(RESULT_QOS))
+    node.create_subscription(
+        Float64MultiArray, WORK_LOOP_TOPIC, lambda m: loops.append(WORK_LOOP.from_msg(m)),
+        rclpy_qos(RESULT_QOS),
+    )  # fmt: skip
+    node.create_subscription(
+        Clock, "/clock", lambda m: clock.update(t=m.clock.sec + m.clock.nanosec * 1e-9), 10
+    )
+    analysis = start("analysis_node", params(use_sim_time="true"), install_base,
+                     tmp / "analysis_node.log")  # fmt: skip
+    status = 0
+    started = time.monotonic()
+    t_next = time.time()
+    expected = 0
+    try:
+        for k, (setup, mode, trials) in enumerate(CAMPAIGN):
+            print(f"demo: {trials} {mode} drops of {setup} (simulated, {SPEED:g} x real time)",
+                  flush=True)  # fmt: skip
+            # the same campaign as sim_node's, for the true figures (same seed)
+            for d in simulate_campaign(setup, mode, trials, 0.14, seed=k).drops:
+                truth[t_next + d.t_touch_down_s] = d.e_loop_j
+            expected += trials
+            sim = start(
+                "sim_node",
+                params(
+                    setup=setup,
+                    mode=mode,
+                    trials=trials,
+                    seed=k,
+                    speed=SPEED,
+                    start_time_s=repr(t_next),
+                    wait_for_subscribers=1,
+                ),
+                install_base,
+                tmp / f"sim_node_{k}.log",
+            )
+            spin_until([node], lambda sim=sim: sim.poll() is not None, 120.0)
+            if sim.poll() != 0:
+                log = (tmp / f"sim_node_{k}.log").read_text()[-2000:]
+                print(f"demo: FAILED, sim_node exited with {sim.poll()}:\n{log}", file=sys.stderr)
+                return 1
+            t_next = clock["t"] + 1.0
+        spin_until([node], lambda: len([d for d in drops if figures_of(d)["bounce"] == 0])
+                   >= expected, 10.0)  # fmt: skip
+        results = results_from_messages(drops, loops)
+        firsts = [r for r in results if r.bounce == 0]
+        print("\ncomposition (DESIGN.md 2), mean ± std (trials):")
+        rows = compose(results)
+        print(composition_table(rows))
+        written = write_plots(out, [AnalysedDrop("live", "", r) for r in results], rows)
+        print(f"\ndemo: work-loop plots written to {out.resolve()}:"
+              + "".join(f"\n  {p.name}" for p in written))  # fmt: skip
+        if len(firsts) != expected:
+            print(f"demo: FAILED, {len(firsts)} of {expected} drops analysed", file=sys.stderr)
+            status = 1
+        else:
+            print(f"demo: OK: {expected} simulated drops analysed live in"
+                  f" {time.monotonic() - started:.0f} s")  # fmt: skip
+    finally:
+        stop(analysis)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return status
 
 
 if __name__ == "__main__":

@@ -52,10 +52,13 @@ def figures_of(status: Any) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class LoopTable:
-    """A published work loop: what composition and plots need of a WorkLoop."""
+    """A published work loop: what composition, envelopes and the work-loop plot
+    need of a WorkLoop (it has no times: ``t`` is None)."""
 
     compression_m: np.ndarray
     force_n: np.ndarray
+    lifted_off: bool
+    t: None = None
 
 
 def results_from_messages(statuses: Sequence[Any], loops: Iterable[np.ndarray]) -> list[DropResult]:
@@ -74,7 +77,9 @@ def results_from_messages(statuses: Sequence[Any], loops: Iterable[np.ndarray]) 
                     f"{status.name}: a work loop of {len(table)} points, the drop says"
                     f" {figures['work_loop_points']}"
                 )
-            loop = LoopTable(np.asarray(table[:, 0]), np.asarray(table[:, 1]))
+            loop = LoopTable(
+                np.asarray(table[:, 0]), np.asarray(table[:, 1]), bool(figures["lifted_off"])
+            )
         warnings = [] if status.message in ("", "ok") else [status.message]
         results.append(DropResult(figures=figures, loop=loop, warnings=warnings))  # type: ignore[arg-type]
     return results

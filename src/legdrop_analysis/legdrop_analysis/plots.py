@@ -72,8 +72,10 @@ def write_plots(
         ax.set_title(f"{label}: work loops ({len(free)} free blue, {len(slow)} slow orange)")
         ax.grid(alpha=0.3)
         written.append(_save(fig, folder / f"{stem}_work_loops.png", plt))
-        # GRF and impulse against time.
-        if free or slow:
+        # GRF and impulse against time (loops that carry their times: not the
+        # M x 2 tables of legdrop/work_loop).
+        if (free or slow) and all(getattr(d.result.loop, "t", None) is not None
+                                  for d in free or slow):  # fmt: skip
             fig, ax = plt.subplots(figsize=(7, 5))
             ax2 = ax.twinx()
             shown = free or slow

@@ -146,6 +146,7 @@ DEFAULTS: dict[str, Any] = {p.name: p.default for p in PARAMETERS}
 #: Parameters of sim_node alone (publication, not the simulated bench).
 NODE_DEFAULTS: dict[str, Any] = {
     "speed": 1.0,
+    "start_time_s": 0.0,
     "wait_for_subscribers": 0,
     "dashboard_rate_hz": 100.0,
 }

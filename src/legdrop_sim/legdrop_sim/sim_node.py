@@ -20,7 +20,9 @@ the force bridge and the condition node would:
 
 Real time by default. ``speed`` > 1 runs that many times faster than real
 time and publishes /clock (rosgraph_msgs/Clock) with the simulated time,
-for consumers started with use_sim_time. ``wait_for_subscribers`` holds the
+for consumers started with use_sim_time; ``start_time_s`` sets the stamp of
+the campaign's start (default: the node clock at start), so that campaigns
+run one after the other can continue one simulated clock. ``wait_for_subscribers`` holds the
 first drop until that many subscribers listen to each batch topic. The
 drops are simulated in a background thread while earlier ones are
 published; the node exits 0 after the last batch (1 if the simulation
@@ -83,6 +85,12 @@ class SimNode(Node):
         self.speed = declare_float(
             self, "speed", NODE_DEFAULTS["speed"], "1 = real time; > 1 faster, publishing /clock",
             positive=True,
+        )  # fmt: skip
+        self.start_time_s = declare_float(
+            self, "start_time_s", NODE_DEFAULTS["start_time_s"],
+            "stamp (s) of the campaign's start; 0 = the node clock when it starts. With"
+            " speed > 1, chains campaigns on one simulated clock",
+            minimum=0.0,
         )  # fmt: skip
         self.wait_for_subscribers = declare_int(
             self, "wait_for_subscribers", NODE_DEFAULTS["wait_for_subscribers"],
@@ -188,7 +196,7 @@ class SimNode(Node):
         with self._lock:
             if not self._chunks and not self._simulated_all:
                 return False  # the first drop is still being simulated
-        t0 = self.get_clock().now().nanoseconds * 1e-9
+        t0 = self.start_time_s or self.get_clock().now().nanoseconds * 1e-9
         cfg = self.config
         b = self.builder
         self._batcher = Batcher(
