@@ -28,7 +28,7 @@ ROSDEP_KEYS = {
 }
 ROS_PACKAGES = {
     "rclpy", "rcl_interfaces", "std_msgs", "sensor_msgs", "geometry_msgs",
-    "diagnostic_msgs", "std_srvs", "rosgraph_msgs", "builtin_interfaces",
+    "diagnostic_msgs", "std_srvs", "rosgraph_msgs", "builtin_interfaces", "launch", "launch_ros",
 }  # fmt: skip
 
 
@@ -74,7 +74,8 @@ def test_every_entry_point_is_a_main_and_a_venv_command(package):
 def imported_top_modules(package: str) -> dict[str, str]:
     """Top-level modules imported by the package's code -> a file importing it."""
     found: dict[str, str] = {}
-    for path in (ROOT / "src" / package / package).rglob("*.py"):
+    launch_files = (ROOT / "src" / package / "launch").glob("*.py")
+    for path in [*(ROOT / "src" / package / package).rglob("*.py"), *launch_files]:
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Import):
                 names = [alias.name for alias in node.names]

@@ -1,5 +1,7 @@
 """ament_python package legdrop_sim (see package.xml for what it holds)."""
 
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = "legdrop_sim"
@@ -11,6 +13,9 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
+        # the repository's parameter files, where the launch files look for them
+        ("share/" + package_name + "/config", ["../../config/sim.yaml"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
