@@ -113,14 +113,16 @@ def test_sample_series_keeps_good_new_samples_in_order_and_forgets_old_ones():
 
     series = SampleSeries(ENCODER, capacity=4)
     series.add(batch([0, 1, 2, 3]))
-    table = batch([3, 4, 5, 6], flags=[0, 0, int(EncoderFlag.LATE), 0])
-    table[3, 1] = table[1, 1]  # sample 6 stamped like sample 4: not increasing
+    table = batch([3, 4, 5, 6, 7], flags=[0, 0, int(EncoderFlag.PARITY_ERROR), 0, 0])
+    table[2, 2] = float("nan")  # a parity error carries no position
+    table[4, 1] = table[3, 1]  # sample 7 stamped like sample 6: not increasing
+    table[3, 3] = float(EncoderFlag.LATE)  # a late read keeps its value: used
     series.add(table)
-    assert (series.t - 100.0).tolist() == pytest.approx([i / 8000 for i in range(5)])
+    assert (series.t - 100.0).tolist() == pytest.approx([i / 8000 for i in (0, 1, 2, 3, 4, 6)])
     assert series.dropped_stamps == 1
     assert series.health.duplicates == 1
     assert series.losses(100.0, 101.0).flagged == 1
     series.trim(100.0 + 2.5 / 8000)
-    assert len(series) == 2
+    assert len(series) == 3
     t, v = series.window(100.0, 100.0 + 3 / 8000)
     assert len(t) == 1 and v[0] == 0.25
