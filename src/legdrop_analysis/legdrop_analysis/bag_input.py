@@ -19,16 +19,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from legdrop_daq.contract import CONDITION_TOPIC, ENCODER, FORCE
+from legdrop_daq.contract import CONDITION_TOPIC, ENCODER, FORCE, topic_spec
 
-BATCH_TYPE = "std_msgs/msg/Float64MultiArray"
-CONDITION_TYPE = "std_msgs/msg/String"
-#: (role, topic suffix, expected message type)
-TOPICS = (
-    ("encoder", ENCODER.topic, BATCH_TYPE),
-    ("force", FORCE.topic, BATCH_TYPE),
-    ("condition", CONDITION_TOPIC, CONDITION_TYPE),
-)
+#: (role, topic suffix, expected message type), types from the contract
+TOPICS = tuple(
+    (role, topic, topic_spec(topic).msgtype)
+    for role, topic in (("encoder", ENCODER.topic), ("force", FORCE.topic),
+                        ("condition", CONDITION_TOPIC))
+)  # fmt: skip
+BATCH_TYPE = topic_spec(ENCODER.topic).msgtype
 
 
 class BagError(Exception):
@@ -55,6 +54,26 @@ class BagContents:
     @property
     def namespaces(self) -> list[str]:
         return sorted({t.namespace for t in self.topics})
+
+
+def legdrop_topics(path: Path, connections: Any) -> tuple[list[BagTopic], list[str]]:
+    """The bag's connections that the analysis reads (under any namespace), and
+    one line per legdrop topic that has the wrong type."""
+    topics: list[BagTopic] = []
+    problems: list[str] = []
+    for conn in connections:
+        for role, suffix, msgtype in TOPICS:
+            ns = _namespace_of(conn.topic, suffix)
+            if ns is None:
+                continue
+            if conn.msgtype != msgtype:
+                problems.append(
+                    f"{path}: topic {conn.topic} has type {conn.msgtype},"
+                    f" expected {msgtype}: not read"
+                )
+                continue
+            topics.append(BagTopic(role, ns, conn.topic, conn, conn.msgcount))
+    return topics, problems
 
 
 def _namespace_of(topic: str, suffix: str) -> str | None:
@@ -96,20 +115,7 @@ class BagReader:
             self._reader.close()
 
     def contents(self) -> BagContents:
-        topics: list[BagTopic] = []
-        problems: list[str] = []
-        for conn in self._reader.connections:
-            for role, suffix, msgtype in TOPICS:
-                ns = _namespace_of(conn.topic, suffix)
-                if ns is None:
-                    continue
-                if conn.msgtype != msgtype:
-                    problems.append(
-                        f"{self.path}: topic {conn.topic} has type {conn.msgtype},"
-                        f" expected {msgtype}: not read"
-                    )
-                    continue
-                topics.append(BagTopic(role, ns, conn.topic, conn, conn.msgcount))
+        topics, problems = legdrop_topics(self.path, self._reader.connections)
         return BagContents(
             self.path, topics, problems, self._reader.start_time, self._reader.end_time
         )

@@ -27,7 +27,7 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
-from legdrop_analysis.bag_input import TOPICS, BagContents, BagError, BagTopic, _namespace_of
+from legdrop_analysis.bag_input import BagContents, BagError, BagTopic, legdrop_topics
 
 MAGIC = b"\x89MCAP0\r\n"
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x03, 0x04, 0x05, 0x06
@@ -197,19 +197,7 @@ class SalvageReader:
             conn.msgcount += 1
             start = stamp if start is None else min(start, stamp)
             end = stamp if end is None else max(end, stamp)
-        topics, problems = [], []
-        for conn in self._channels.values():
-            for role, suffix, msgtype in TOPICS:
-                ns = _namespace_of(conn.topic, suffix)
-                if ns is None:
-                    continue
-                if conn.msgtype != msgtype:
-                    problems.append(
-                        f"{self.path}: topic {conn.topic} has type {conn.msgtype},"
-                        f" expected {msgtype}: not read"
-                    )
-                    continue
-                topics.append(BagTopic(role, ns, conn.topic, conn, conn.msgcount))
+        topics, problems = legdrop_topics(self.path, self._channels.values())
         return BagContents(self.path, topics, problems, start or 0, end or 0)
 
     def messages(self, topics: list[BagTopic]) -> Iterator[tuple[BagTopic, int, bytes]]:
