@@ -27,7 +27,6 @@ TOPICS = tuple(
     for role, topic in (("encoder", ENCODER.topic), ("force", FORCE.topic),
                         ("condition", CONDITION_TOPIC))
 )  # fmt: skip
-BATCH_TYPE = topic_spec(ENCODER.topic).msgtype
 
 
 class BagError(Exception):
