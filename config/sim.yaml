@@ -49,10 +49,15 @@ sim_node:
     # bench effects (0 = off)
     joint_friction_nm: 0.03   # Coulomb friction torque in the knee
     foot_mass_kg: 0.015       # unsprung foot; 0 = massless foot on a rigid plate
-    pad_stiffness_npm: 30000.0
-    pad_damping_ratio: 0.3
+    pad_stiffness_npm: 10000.0  # a rubber foot pad: about 3 mm under 30 N
+    pad_restitution: 0.5      # of the foot's impact on its pad, at 1.66 m/s
     stop_stiffness_npm: 20000.0
     stop_damping_ratio: 0.3
+    # orifice dampers: F = c1 u + c2 u|u| at piston speed u, the setups' rate
+    # (c1 + c2 * reference speed) holding at the piston speed of touch-down
+    # from 14 cm; 0 = the paper's linear damper
+    damper_reference_speed_mps: 0.385
+    damper_laminar_speed_mps: 0.005
     # the hand (slow drops, lifting the leg back)
     slow_speed_mps: 0.03
     slow_press_m: 0.08        # compression a slow drop presses to
@@ -73,13 +78,14 @@ sim_node:
     encoder_rate_hz: 8000.0
     force_rate_hz: 1000.0
     batch_period_s: 0.01
-    # the named setups' dampers: dv (N s/m) and dc (N)
+    # the named setups' dampers: damping rate (N s/m, at damper_reference_speed_mps)
+    # and Coulomb force dc (N)
     setups:
       spring_only: {viscous_nspm: 0.0, coulomb_n: 0.0}
       diaphragm: {viscous_nspm: 5.0, coulomb_n: 0.5}
       hydraulic_1214H: {viscous_nspm: 91.0, coulomb_n: 1.0}
       hydraulic_1210M: {viscous_nspm: 192.0, coulomb_n: 1.0}
-      overdamped: {viscous_nspm: 1500.0, coulomb_n: 1.0}
+      overdamped: {viscous_nspm: 3000.0, coulomb_n: 1.0}
     # sim_node only
     speed: 1.0                # > 1: faster than real time, publishing /clock
     wait_for_subscribers: 0

@@ -80,7 +80,9 @@ def test_free_drop_truth_matches_the_true_trajectory(free):
         assert drop.e_impact_loop_j == pytest.approx(
             drop.e_loop_j - drop.e_cfriction_j - drop.e_viscous_j, abs=1e-12
         )
-        assert 0.2 < drop.e_viscous_j < 0.3  # 91 N s/m from 14 cm
+        # 91 N s/m at the touch-down piston speed from 14 cm: the orifice law's
+        # force is below the linear damper's (0.23 J) at every slower speed
+        assert 0.12 < drop.e_viscous_j < 0.23
         assert drop.contacts >= 2
 
 
@@ -135,6 +137,7 @@ def test_effects_switched_off_give_exact_samples_of_the_paper_model():
         "joint_friction_nm": 0.0, "foot_mass_kg": 0.0, "encoder_noise_m": 0.0,
         "encoder_quantise": False, "encoder_internal_rate_hz": 0.0, "force_noise_n": 0.0,
         "force_quantise": False, "height_jitter_m": 0.0, "max_fall_s": 0.5,
+        "damper_reference_speed_mps": 0.0,
     })  # fmt: skip
     run = simulate_campaign("hydraulic_1214H", "free", trials=1, config=config)
     (drop,) = run.drops

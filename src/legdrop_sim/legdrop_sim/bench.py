@@ -4,17 +4,27 @@ Each effect is a parameter of :class:`BenchEffects` and can be switched off
 (``BenchEffects.ideal()`` switches them all off, which gives back the
 paper's model of :mod:`legdrop_sim.drop`):
 
+- An orifice damper (``damper_reference_speed_mps``,
+  ``damper_laminar_speed_mps``): the damper's viscous force grows with the
+  square of the piston speed above a small linear (laminar) part, as the
+  flow through a hydraulic or pneumatic damper's orifice makes it, instead
+  of the paper's linear law (see :class:`OrificeLaw`). 0 = the linear law.
 - Coulomb friction in the leg joints (``joint_friction_nm``): a torque on
   the knee against its motion in both directions, with true stick-slip (a
   standing knee sticks while the torque it must carry lies inside the
   friction band, and slips when it leaves it). The Coulomb part of the
   damper (flexion only) joins the same band.
-- An unsprung foot (``foot_mass_kg``) below the knee, on a compliant plate
-  surface (a Kelvin-Voigt pad, ``pad_*``) and held against the knee stop at
-  full extension by a stiff stop (``stop_*``). At touch-down the foot is
-  stopped by the pad and rings; its kinetic energy is lost in the pad and
-  the stop: the impact losses. ``foot_mass_kg = 0`` is a massless foot on a
-  rigid plate: no impact losses, the ground force is the leg force.
+- An unsprung foot (``foot_mass_kg``) below the knee, on a rubber foot pad
+  (``pad_*``) and held against the knee stop at full extension by a stiff
+  stop (``stop_*``). At touch-down the foot is stopped by the pad and rings;
+  its kinetic energy is lost in the pad and the stop: the impact losses.
+  The pad is a Hunt-Crossley contact with a linear spring, F = k d (1 + a d')
+  at compression d (never pulling): its damping grows with the compression,
+  so the force rises from zero at touch-down as a rubber pad's does,
+  instead of the step c v of a Kelvin-Voigt pad; ``a`` follows from the
+  pad's coefficient of restitution (:func:`pad_damping_spm`).
+  ``foot_mass_kg = 0`` is a massless foot on a rigid plate: no impact
+  losses, the ground force is the leg force.
 - Drops continue after the first contact: bounces until the leg rests.
 
 A free fall (:func:`simulate_fall`) is integrated with solve_ivp as phases
@@ -64,8 +74,90 @@ HAND_GRID_S = 1e-4
 _C_MAX = 1.0 - 1e-9
 
 
+#: Piston speed at which a named setup's damping rate holds (m/s): the damper's
+#: piston speed at touch-down of the reference drop, from h0 = 14 cm:
+#: sqrt(2 g h0) = 1.657 m/s at the hip, times rd * d(beta)/dy at l0 =
+#: 0.02 m * 11.62 rad/m. README.md (legdrop_sim) says why.
+REFERENCE_PISTON_SPEED_MPS = 0.385
+
+
+#: Touch-down speed of the reference drop from h0 = 14 cm (m/s), sqrt(2 g h0):
+#: the speed at which the pad's restitution is stated.
+REFERENCE_TOUCH_DOWN_SPEED_MPS = math.sqrt(2.0 * 9.81 * 0.14)
+
+
 class BenchError(ValueError):
     """Bench parameters or a motion that the bench model cannot take."""
+
+
+def _hc_phi(w: float) -> float:
+    return w - math.log1p(w)
+
+
+def pad_restitution_of(damping_spm: float, speed_mps: float) -> float:
+    """Coefficient of restitution of a free mass striking the Hunt-Crossley pad
+    F = k d (1 + a d') at ``speed_mps`` (independent of the mass and of k).
+
+    m u du/dd = -k d (1 + a u) integrates to phi(a u) = const - a^2 k d^2 / (2 m)
+    with phi(w) = w - ln(1 + w), so the speed out (-e v) solves
+    phi(-a e v) = phi(a v); the force never pulls, so the mass leaves no
+    faster than 1 / a."""
+    x = damping_spm * speed_mps
+    if x == 0.0:
+        return 1.0
+    target = _hc_phi(x)
+    y = brentq(lambda y: _hc_phi(-y) - target, 0.0, 1.0 - 1e-15, xtol=1e-15)
+    return y / x
+
+
+def pad_damping_spm(restitution: float, speed_mps: float) -> float:
+    """The Hunt-Crossley damping ``a`` (s/m) of a pad with coefficient of
+    restitution ``restitution`` at ``speed_mps`` (inverse of
+    :func:`pad_restitution_of`)."""
+    if restitution >= 1.0:
+        return 0.0
+    hi = 1.0 / speed_mps
+    while pad_restitution_of(hi, speed_mps) > restitution:
+        hi *= 2.0
+    return float(
+        brentq(lambda a: pad_restitution_of(a, speed_mps) - restitution, 0.0, hi, xtol=1e-14)
+    )
+
+
+@dataclass(frozen=True)
+class OrificeLaw:
+    """Viscous force of the damper against its piston speed u (m/s):
+
+        F = linear_nspm * u + quadratic_nsspm2 * u |u|
+
+    The flow through a damper's orifice loses pressure with the square of
+    the flow (Bernoulli: dp = rho Q^2 / (2 Cd^2 A^2)); the laminar passages
+    in series with it add a part linear in the flow. The pressure drops add,
+    so the force is the sum. ``quadratic_nsspm2 = 0`` is the paper's linear
+    damper.
+
+    :meth:`from_rate` builds the law from a damping rate as DESIGN.md 2
+    measures it, the slope of a least-squares line of force against speed:
+    over piston speeds spread evenly from 0 to ``reference_speed_mps`` that
+    slope is ``linear + quadratic * reference_speed`` (the best line through
+    u^2 on [0, U] has slope U); ``laminar_speed_mps`` is the speed at which
+    the two parts are equal (linear = quadratic * laminar_speed).
+    """
+
+    linear_nspm: float = 0.0
+    quadratic_nsspm2: float = 0.0
+
+    @classmethod
+    def from_rate(
+        cls, rate_nspm: float, reference_speed_mps: float, laminar_speed_mps: float
+    ) -> OrificeLaw:
+        if reference_speed_mps <= 0.0:
+            return cls(linear_nspm=rate_nspm)
+        quadratic = rate_nspm / (reference_speed_mps + laminar_speed_mps)
+        return cls(linear_nspm=quadratic * laminar_speed_mps, quadratic_nsspm2=quadratic)
+
+    def force(self, speed_mps: np.ndarray | float) -> np.ndarray | float:
+        return speed_mps * (self.linear_nspm + self.quadratic_nsspm2 * np.abs(speed_mps))
 
 
 @dataclass(frozen=True)
@@ -74,10 +166,12 @@ class BenchEffects:
 
     joint_friction_nm: float = 0.03
     foot_mass_kg: float = 0.015
-    pad_stiffness_npm: float = 3.0e4
-    pad_damping_ratio: float = 0.3
+    pad_stiffness_npm: float = 1.0e4
+    pad_restitution: float = 0.5
     stop_stiffness_npm: float = 2.0e4
     stop_damping_ratio: float = 0.3
+    damper_reference_speed_mps: float = REFERENCE_PISTON_SPEED_MPS
+    damper_laminar_speed_mps: float = 0.005
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -87,6 +181,10 @@ class BenchEffects:
             if not math.isfinite(value) or value < 0.0:
                 raise BenchError(f"bench: {f.name} must be a finite number >= 0, got {value!r}")
             object.__setattr__(self, f.name, float(value))
+        if not 0.0 < self.pad_restitution <= 1.0:
+            raise BenchError(
+                f"bench: pad_restitution must be in (0, 1], got {self.pad_restitution!r}"
+            )
         if self.foot_mass_kg > 0.0 and (
             self.pad_stiffness_npm <= 0 or self.stop_stiffness_npm <= 0
         ):
@@ -94,8 +192,15 @@ class BenchEffects:
 
     @classmethod
     def ideal(cls) -> BenchEffects:
-        """No joint friction, massless foot on a rigid plate: the paper's model."""
-        return cls(joint_friction_nm=0.0, foot_mass_kg=0.0)
+        """No joint friction, massless foot on a rigid plate, linear damper: the
+        paper's model."""
+        return cls(joint_friction_nm=0.0, foot_mass_kg=0.0, damper_reference_speed_mps=0.0)
+
+    def damper_law(self, damper: Damper) -> OrificeLaw:
+        """The viscous law of ``damper`` on this bench."""
+        return OrificeLaw.from_rate(
+            damper.viscous_nspm, self.damper_reference_speed_mps, self.damper_laminar_speed_mps
+        )
 
     def replace(self, **changes: float) -> BenchEffects:
         values = {f.name: getattr(self, f.name) for f in fields(self)}
@@ -179,13 +284,18 @@ class _Dynamics:
         self.ks = leg.spring_torsion_nm
         self.cf = effects.joint_friction_nm
         self.dc = damper.coulomb_n * leg.damper_radius_m
-        self.dv = damper.viscous_nspm * leg.damper_radius_m**2
+        # viscous knee torque rd * F(u) at flexion rate phi, piston speed u = rd phi:
+        # kv1 * phi + kv2 * phi |phi|
+        law = effects.damper_law(damper)
+        rd = leg.damper_radius_m
+        self.kv1 = law.linear_nspm * rd**2
+        self.kv2 = law.quadratic_nsspm2 * rd**3
         self.kp = effects.pad_stiffness_npm
         self.kst = effects.stop_stiffness_npm
         if self.rigid:
-            self.cp = self.cst = 0.0
+            self.ap = self.cst = 0.0
         else:
-            self.cp = 2.0 * effects.pad_damping_ratio * math.sqrt(self.kp * self.mf)
+            self.ap = pad_damping_spm(effects.pad_restitution, REFERENCE_TOUCH_DOWN_SPEED_MPS)
             reduced = self.mh * self.mf / self.m
             self.cst = 2.0 * effects.stop_damping_ratio * math.sqrt(self.kst * reduced)
 
@@ -207,10 +317,11 @@ class _Dynamics:
         if pen <= 0.0:
             return 0.0, 0.0
         rate = -v_f
-        force = self.kp * pen + self.cp * rate
-        if force <= 0.0:
-            return 0.0, -self.kp * pen * rate
-        return force, self.cp * rate * rate
+        elastic = self.kp * pen
+        force = elastic * (1.0 + self.ap * rate)
+        if force <= 0.0:  # the pad recovers slower than the foot leaves: it lets go
+            return 0.0, -elastic * rate
+        return force, elastic * self.ap * rate * rate
 
     def leg_force(self, mode: int, length: float, ld: float) -> tuple[float, float, float, float]:
         """(leg force on the hip, Coulomb power, viscous power, stop power)."""
@@ -226,8 +337,9 @@ class _Dynamics:
         phi = -lever * ld  # flexion rate, -beta'
         tau_s = self.ks * (self.beta0 - beta)
         if mode == FLEX:
-            tau = tau_s + self.cf + self.dc + self.dv * phi
-            return lever * tau, (self.cf + self.dc) * phi, self.dv * phi * phi, 0.0
+            tau_v = phi * (self.kv1 + self.kv2 * abs(phi))
+            tau = tau_s + self.cf + self.dc + tau_v
+            return lever * tau, (self.cf + self.dc) * phi, tau_v * phi, 0.0
         # EXT
         return lever * (tau_s - self.cf), -self.cf * phi, 0.0, 0.0
 
@@ -290,7 +402,7 @@ class _Dynamics:
         y_h, v_h, y_f, v_f = states[0], states[1], states[2], states[3]
         if not self.rigid:
             pen = np.maximum(-y_f, 0.0)
-            force = np.maximum(self.kp * pen + self.cp * (-v_f), 0.0)
+            force = np.maximum(self.kp * pen * (1.0 + self.ap * (-v_f)), 0.0)
             return np.where(pen > 0.0, force, 0.0)
         if not contact:
             return np.zeros_like(y_h)
@@ -759,13 +871,18 @@ def hand_motion(
 ) -> HandMotion:
     """The hand moves the hip from ``hip_m`` through each of ``targets`` in turn.
 
-    Quasi-static: the foot stands on the plate (rigid) or hangs from the
-    knee; in contact the leg length is the hip height and the ground force
-    is the leg's spring, friction and damper force plus the foot's weight.
-    Knee friction holds the leg's length when the foot leaves the plate.
+    Quasi-static: the foot stands on the plate or hangs from the knee; in
+    contact the ground force is the leg's spring, friction and damper force
+    plus the foot's weight, and it compresses the foot's pad (a foot with
+    mass stands on its pad, ``pad_stiffness_npm``; a massless foot on a
+    rigid plate), so the leg is longer than the hip is high by the pad's
+    compression. The pad's damping does no work at hand speed (its force
+    ``c_pad * rate`` is below a millinewton) and is left out. Knee friction
+    holds the leg's length when the foot leaves the plate.
     """
     dyn = _Dynamics(leg, damper, effects.replace(foot_mass_kg=0.0))
     mf_g = effects.foot_mass_kg * leg.gravity_mps2
+    compliance = 1.0 / effects.pad_stiffness_npm if effects.foot_mass_kg > 0.0 else 0.0
     l0 = dyn.l0
     moves = []
     t = t0
@@ -782,6 +899,10 @@ def hand_motion(
     w_v: list[np.ndarray] = []
     events: list[tuple[float, str]] = []
     knee = knee_length_m
+    if not on_plate and dyn.spring_torque(knee) > dyn.cf:
+        # a leg caught in flight with the knee still moving: the spring opens
+        # the hanging knee until friction holds it
+        knee = float(brentq(lambda x: dyn.spring_torque(x) - dyn.cf, knee, l0, xtol=1e-13))
     contact = on_plate
     w_total = [0.0, 0.0]
 
@@ -791,9 +912,31 @@ def hand_motion(
         tau_s = leg.spring_torsion_nm * (leg.beta0 - beta)
         phi = -lever * v_arr
         if flex:
-            tau = tau_s + dyn.cf + dyn.dc + dyn.dv * phi
-            return lever * tau, (dyn.cf + dyn.dc) * phi, dyn.dv * phi * phi
+            tau_v = phi * (dyn.kv1 + dyn.kv2 * np.abs(phi))
+            tau = tau_s + dyn.cf + dyn.dc + tau_v
+            return lever * tau, (dyn.cf + dyn.dc) * phi, tau_v * phi
         return lever * (tau_s - dyn.cf), -dyn.cf * phi, np.zeros_like(phi)
+
+    def on_pad(
+        y_arr: np.ndarray, v_arr: np.ndarray, flex: bool
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """Leg length and leg force of a hip at y_arr moving at v_arr with the
+        foot on its pad: y = l - (F_leg(l, l') + m_f g) / k_pad (Newton)."""
+        if compliance == 0.0:
+            return y_arr, leg_force(y_arr, v_arr, flex)
+        length = y_arr.copy()
+        v_len = v_arr.copy()
+        h = 1e-7
+        for _ in range(50):
+            f = leg_force(length, v_len, flex)[0]
+            slope = (leg_force(length + h, v_len, flex)[0] - f) / h  # dF/dl <= 0
+            gain = 1.0 - compliance * slope  # dy/dl
+            step = (length - compliance * np.maximum(f + mf_g, 0.0) - y_arr) / gain
+            length = np.minimum(length - step, l0 * (1 - 1e-12))
+            v_len = v_arr / gain
+            if np.max(np.abs(step)) < 1e-13:
+                break
+        return length, leg_force(length, v_len, flex)
 
     def lift_off_length() -> float:
         """Leg length at which an extending leg's ground force reaches zero."""
@@ -806,47 +949,96 @@ def hand_motion(
             return l0
         return float(brentq(net, 0.3 * l0, top, xtol=1e-13))
 
+    kp = 1.0 / compliance if compliance else math.inf
+
+    def segment(a: float, b: float, move: Move, kind: str, l_stuck: float) -> float:
+        """Add the grid of [a, b] (kind air, stick or slip); the leg length at b."""
+        n = max(2, math.ceil((b - a) / HAND_GRID_S) + 1)
+        tt = np.linspace(a, b, n)
+        yy = move.position(tt)
+        if kind == "slip":
+            ll, (f_leg, p_c, p_v) = on_pad(yy, move.velocity(tt), flexing)
+            ff = np.maximum(f_leg + mf_g, 0.0)
+            length = float(ll[-1])
+        else:  # the knee does not move: no friction or damper work
+            p_c = p_v = np.zeros(n)
+            ff = np.maximum(kp * (l_stuck - yy), 0.0) if kind == "stick" else np.zeros(n)
+            length = l_stuck
+        for acc, p, i in ((w_c, p_c, 0), (w_v, p_v, 1)):
+            cum = w_total[i] + _cumulative(tt, p)
+            acc.append(cum)
+            w_total[i] = float(cum[-1])
+        ts.append(tt)
+        hips.append(yy)
+        forces.append(ff)
+        return length
+
+    def ahead(move: Move, y_from: float, y: float) -> bool:
+        """Whether the move passes height y after y_from (and before its end)."""
+        if move.y1 < move.y0:
+            return move.y1 < y < y_from
+        return y_from < y < move.y1
+
+    # A knee on the pad sticks at the start of each move and when the foot
+    # lands, until the pad force reaches the friction band's edge for the
+    # move's direction (on a rigid plate that takes no hip travel).
+    stuck = contact and compliance > 0.0
     for move in moves:
+        if move.duration_s == 0.0:
+            continue
         down = move.y1 < move.y0
-        flexing = down if move.y1 != move.y0 else flexing
-        # times at which something happens inside this move
-        crossings: list[tuple[float, str]] = []
-        if down and not contact and move.y1 < knee <= move.y0:
-            crossings.append((_time_at(move, knee), "contact"))
-        if not down and contact:
-            l_lo = lift_off_length()
-            if move.y0 < l_lo <= move.y1:
-                crossings.append((_time_at(move, l_lo), "release"))
-        cuts = [move.t0, *[c[0] for c in crossings], move.t1]
-        for k in range(len(cuts) - 1):
-            a, b = cuts[k], cuts[k + 1]
-            n = max(2, math.ceil((b - a) / HAND_GRID_S) + 1)
-            tt = np.linspace(a, b, n)
-            yy = move.position(tt)
-            vv = move.velocity(tt)
-            if contact:
-                f_leg, p_c, p_v = leg_force(yy, vv, flexing)
-                ff = np.maximum(f_leg + mf_g, 0.0)
-            else:
-                p_c = p_v = np.zeros(n)
-                ff = np.zeros(n)
-            for acc, p, i in ((w_c, p_c, 0), (w_v, p_v, 1)):
-                cum = w_total[i] + _cumulative(tt, p)
-                acc.append(cum)
-                w_total[i] = float(cum[-1])
-            ts.append(tt)
-            hips.append(yy)
-            forces.append(ff)
-            if k < len(crossings):
-                t_c, kind = crossings[k]
-                events.append((t_c, kind))
-                if kind == "contact":
-                    contact = True
-                else:
+        flexing = down
+        t_cur, y_cur = move.t0, move.y0
+        if contact and compliance > 0.0:
+            stuck = True
+        while True:
+            if not contact:
+                if down and move.y1 < knee <= y_cur:
+                    t_c = _time_at(move, knee)
+                    segment(t_cur, t_c, move, "air", knee)
+                    events.append((t_c, "contact"))
+                    contact, stuck = True, compliance > 0.0
+                    t_cur, y_cur = t_c, knee
+                    continue
+                segment(t_cur, move.t1, move, "air", knee)
+                break
+            if stuck:
+                f_slip = float(leg_force(np.array([knee]), np.array([0.0]), flexing)[0][0]) + mf_g
+                if not down and f_slip <= 0.0:
+                    # the force reaches zero before the knee slips: the foot leaves stuck
+                    if ahead(move, y_cur, knee) or knee == move.y1:
+                        t_c = _time_at(move, knee)
+                        segment(t_cur, t_c, move, "stick", knee)
+                        events.append((t_c, "release"))
+                        contact = stuck = False
+                        t_cur, y_cur = t_c, knee
+                        continue
+                    segment(t_cur, move.t1, move, "stick", knee)
+                    break
+                y_slip = knee - f_slip / kp
+                if ahead(move, y_cur, y_slip):
+                    t_c = _time_at(move, y_slip)
+                    segment(t_cur, t_c, move, "stick", knee)
+                    t_cur, y_cur = t_c, y_slip
+                    stuck = False
+                    continue
+                if (y_slip <= move.y1) if down else (y_slip >= move.y1):
+                    segment(t_cur, move.t1, move, "stick", knee)  # still stuck at the end
+                    break
+                stuck = False  # the pad force is past the band already: it slips now
+                continue
+            if not down:
+                l_lo = lift_off_length()
+                if ahead(move, y_cur, l_lo) or l_lo == move.y1:
+                    t_c = _time_at(move, l_lo)
+                    segment(t_cur, t_c, move, "slip", knee)
+                    events.append((t_c, "release"))
                     contact = False
-                    knee = float(move.position(np.array([t_c]))[0])
-        if contact:
-            knee = float(move.y1)
+                    knee = l_lo
+                    t_cur, y_cur = t_c, l_lo
+                    continue
+            knee = segment(t_cur, move.t1, move, "slip", knee)
+            break
     if not ts:
         tt = np.array([t0, t0])
         return HandMotion(tt, np.full(2, hip_m), np.zeros(2), [], knee, contact, flexing, [],

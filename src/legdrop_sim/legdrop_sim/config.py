@@ -65,7 +65,7 @@ NAMED_SETUPS: dict[str, Setup] = {
         ),
         Setup(
             "overdamped",
-            Damper(viscous_nspm=1500.0, coulomb_n=1.0),
+            Damper(viscous_nspm=3000.0, coulomb_n=1.0),
             "hydraulic damper with its orifice nearly closed: stops without lift-off",
         ),
     )
@@ -112,10 +112,24 @@ PARAMETERS: tuple[Parameter, ...] = (
     # bench effects (0 = off)
     _p("joint_friction_nm", _EFFECTS.joint_friction_nm, "Coulomb friction torque in the knee"),
     _p("foot_mass_kg", _EFFECTS.foot_mass_kg, "unsprung foot mass; 0 = massless foot"),
-    _p("pad_stiffness_npm", _EFFECTS.pad_stiffness_npm, "foot pad on the plate"),
-    _p("pad_damping_ratio", _EFFECTS.pad_damping_ratio, "of the foot on its pad"),
+    _p("pad_stiffness_npm", _EFFECTS.pad_stiffness_npm, "the foot's rubber pad"),
+    _p(
+        "pad_restitution",
+        _EFFECTS.pad_restitution,
+        "the pad's coefficient of restitution at 1.66 m/s (Hunt-Crossley damping)",
+    ),
     _p("stop_stiffness_npm", _EFFECTS.stop_stiffness_npm, "knee stop at full extension"),
     _p("stop_damping_ratio", _EFFECTS.stop_damping_ratio, "of the foot on the knee stop"),
+    _p(
+        "damper_reference_speed_mps",
+        _EFFECTS.damper_reference_speed_mps,
+        "piston speed at which a setup's viscous_nspm holds (orifice damper); 0 = linear damper",
+    ),
+    _p(
+        "damper_laminar_speed_mps",
+        _EFFECTS.damper_laminar_speed_mps,
+        "orifice damper: piston speed at which its linear (laminar) part equals the quadratic",
+    ),
     # the hand
     _p("slow_speed_mps", 0.03, "hand speed of a slow drop"),
     _p("slow_press_m", 0.08, "compression a slow drop presses the leg to"),
@@ -139,7 +153,10 @@ PARAMETERS: tuple[Parameter, ...] = (
     *(
         _p(f"setups.{s.name}.{key}", getattr(s.damper, key), f"{s.name}: {what}")
         for s in NAMED_SETUPS.values()
-        for key, what in (("viscous_nspm", "dv, N s/m"), ("coulomb_n", "dc, N"))
+        for key, what in (
+            ("viscous_nspm", "damping rate, N s/m (at damper_reference_speed_mps)"),
+            ("coulomb_n", "dc, N"),
+        )
     ),
 )
 DEFAULTS: dict[str, Any] = {p.name: p.default for p in PARAMETERS}
@@ -234,8 +251,9 @@ _LEG_KEYS = (
     "spring_radius_m", "damper_radius_m",
 )  # fmt: skip
 _EFFECT_KEYS = (
-    "joint_friction_nm", "foot_mass_kg", "pad_stiffness_npm", "pad_damping_ratio",
-    "stop_stiffness_npm", "stop_damping_ratio",
+    "joint_friction_nm", "foot_mass_kg", "pad_stiffness_npm", "pad_restitution",
+    "stop_stiffness_npm", "stop_damping_ratio", "damper_reference_speed_mps",
+    "damper_laminar_speed_mps",
 )  # fmt: skip
 _POSITIVE_KEYS = (
     "slow_speed_mps", "slow_press_m", "lift_speed_mps", "hand_ramp_s", "encoder_rate_hz",
