@@ -48,7 +48,7 @@ from legdrop_sim.config import config_from_parameters  # noqa: E402
 
 SETUPS = ("spring_only", "diaphragm", "hydraulic_1214H", "hydraulic_1210M")
 STAMP0 = 1.7e9
-PAD_STIFFNESSES = (2.0e3, 5.0e3, 1.0e4, 3.0e4, 1.0e5)
+PAD_STIFFNESSES = (1.0e3, 2.0e3, 5.0e3, 1.0e4, 3.0e4, 1.0e5)
 
 
 @dataclass
@@ -72,9 +72,15 @@ class Measured:
 
 
 def first_contact_of(results: list[DropResult], drop: DropTruth) -> DropResult:
-    """The analysed contact that starts within 5 ms of the drop's touch-down."""
+    """The analysed contact that starts near the drop's touch-down (within 5 ms
+    for a free drop, 100 ms for a slow one: a hand-speed touch-down carries
+    little force and is found less sharply)."""
+    window = 0.005 if drop.mode == "free" else 0.1
     for r in results:
-        if abs(r.figures["t_touch_down_s"] - STAMP0 - drop.t_touch_down_s) < 0.005:
+        if (
+            r.bounce == 0
+            and abs(r.figures["t_touch_down_s"] - STAMP0 - drop.t_touch_down_s) < window
+        ):
             return r
     raise SystemExit(f"{drop.setup} {drop.mode} trial {drop.trial}: no contact analysed")
 
@@ -208,9 +214,11 @@ def pulse(trials: int, seed: int) -> None:
     print("\n## E_effective against e_loop_j by the foot's impact pulse (default spans),")
     print("## mean (worst drop); pulse = half period of the 15 g foot on the pad's stiffness,")
     print("## measured = touch-down to the first minimum of the true force (spring_only)")
+    print("## overdamped: whether the overdamped setup stops without lift-off (14 cm) on this pad")
     print(
         f"{'pad N/m':>8s} {'pulse ms':>8s} {'measured':>8s} "
         + " ".join(f"{s:>18s}" for s in SETUPS)
+        + "  overdamped"
     )
     for k in PAD_STIFFNESSES:
         cells = []
@@ -220,9 +228,14 @@ def pulse(trials: int, seed: int) -> None:
             if setup == "spring_only":
                 measured = first_pulse(m.run)
             cells.append(pct(m.errors("default")))
+        over = simulate_campaign(
+            "overdamped", "free", trials=1, seed=seed,
+            config=config_from_parameters({"pad_stiffness_npm": k}),
+        )  # fmt: skip
         print(
             f"{k:8.0f} {1e3 * pulse_duration(k, 0.015):8.2f} {measured:8.2f} "
             + " ".join(f"{c:>18s}" for c in cells)
+            + ("  lifts off" if over.drops[0].lifted_off else "  stops")
         )
 
 

@@ -28,7 +28,7 @@ from legdrop_analysis.filters import (
     preset,
 )
 from legdrop_analysis.segmentation import AnalysisSettings, DropAnalyser, SettingsError
-from legdrop_analysis.touch_down import force_zero_crossing, locate_onset
+from legdrop_analysis.touch_down import force_rise_start, force_zero_crossing, locate_onset
 from legdrop_analysis.work_loop import compute_work_loop
 from legdrop_daq.contract import Condition, EncoderFlag, ForceFlag
 
@@ -108,6 +108,20 @@ def test_force_zero_crossing_of_a_falling_line():
     t = np.array([0.0, 0.001, 0.002])
     assert force_zero_crossing(t, 6.0 - 3000.0 * t) == pytest.approx(0.002)
     assert force_zero_crossing(t, np.array([1.0, 1.0, 1.0])) == 0.002
+
+
+@pytest.mark.parametrize("start", [0.0001, 0.0005, 0.00099])
+def test_force_rising_from_zero_between_samples_is_traced_back_to_its_start(start):
+    t = np.array([0.001, 0.002, 0.003])  # the sample before is at 0
+    line = 8000.0 * (t - start)
+    assert force_rise_start(t, line, 0.0) == pytest.approx(start, abs=1e-12)
+    parabola = 9000.0 * (t - start) - 1.5e6 * (t - start) ** 2  # an impact pulse's rise
+    assert force_rise_start(t, parabola, 0.0) == pytest.approx(start, abs=1e-12)
+    # a force that steps at touch-down (a damper) extrapolates to zero before
+    # the last flight sample: no start in the interval
+    assert force_rise_start(t, 20.0 + 2000.0 * (t - start), 0.0) is None
+    # two samples: the line
+    assert force_rise_start(t[:2], line[:2], 0.0) == pytest.approx(start, abs=1e-12)
 
 
 # --------------------------------------------------------- work-loop energies

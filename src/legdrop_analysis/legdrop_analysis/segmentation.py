@@ -56,6 +56,7 @@ from legdrop_analysis.stream_assembly import Losses, SampleSeries
 from legdrop_analysis.touch_down import (
     OnsetError,
     estimate_internal_phase,
+    force_rise_start,
     force_zero_crossing,
     force_zero_start,
     internal_sample_times,
@@ -94,6 +95,10 @@ class AnalysisSettings:
     td_search_s: float = 0.003
     td_flight_s: float = 0.010
     td_contact_s: float = 0.004
+    #: Touch-down from the force's rise instead of the position when the
+    #: force at the position's touch-down exceeds the hip's acceleration step
+    #: times the mass by this many body weights (an unsprung foot's impact).
+    impact_margin_bw: float = 0.5
     lo_check_s: float = 0.010
     lo_tolerance_s: float = 0.003
     rest_s: float = 0.5
@@ -126,6 +131,7 @@ class AnalysisSettings:
             "td_search_s",
             "td_flight_s",
             "td_contact_s",
+            "impact_margin_bw",
             "lo_check_s",
             "lo_tolerance_s",
             "rest_s",
@@ -531,6 +537,7 @@ class DropAnalyser:
         # Touch-down from the position; the force brackets it.
         td_from = "position"
         rms = math.nan
+        f_start: float | None = None  # the force's right limit at touch-down if known
         try:
             onset = locate_onset(
                 te[te >= t0],
@@ -541,18 +548,29 @@ class DropAnalyser:
                 contact_s=s.td_contact_s,
             )
             t_td, y_td, v_td, rms = onset.t, onset.y, onset.v, onset.rms_m
-            # The force cannot be negative in contact: touch-down is not before
-            # the zero of the line through the first contact force samples (a
-            # force that ramps up from zero locates touch-down better than the
-            # position's gentle cubic departure does).
             first = tf >= contact.t_start
-            t_zero = force_zero_start(tf[first], ff[first], 3)
-            if t_zero > t_td:
-                dt = min(t_zero, contact.t_start) - t_td
-                t_td += dt
-                y_td += v_td * dt + 0.5 * onset.accel_flight * dt * dt
-                v_td += onset.accel_flight * dt
-                td_from = "position, force zero"
+            t_rise = force_rise_start(tf[first], ff[first], contact.t_before)
+            if t_rise is not None and (
+                float(np.interp(t_td, [t_rise, tf[first][0]], [0.0, ff[first][0]]))
+                > mass * max(onset.accel_step, 0.0) + s.impact_margin_bw * weight
+            ):
+                # The force rose from zero inside the last flight interval and
+                # stood well above what the hip's acceleration step says (F / m
+                # for a massless foot) when the hip left its flight: an unsprung
+                # foot's impact on its pad, which the hip feels only later and
+                # gently, through the knee. The force's start is touch-down.
+                t_new, f_start = t_rise, 0.0
+                td_from = "force rise"
+            else:
+                # The force cannot be negative in contact: touch-down is not
+                # before the zero of the line through the first force samples.
+                t_new = max(t_td, min(force_zero_start(tf[first], ff[first], 3), contact.t_start))
+                if t_new > t_td:
+                    td_from = "position, force zero"
+            dt = t_new - t_td
+            t_td += dt
+            y_td += v_td * dt + 0.5 * onset.accel_flight * dt * dt
+            v_td += onset.accel_flight * dt
         except OnsetError as exc:
             td_from = "force"
             warnings.append(f"touch-down located from the force only ({exc})")
@@ -592,6 +610,7 @@ class DropAnalyser:
                 lifted_off=lifted,
                 encoder_span=s.encoder_span,
                 force_span=s.force_span,
+                force_touch_down=f_start,
             )
         except WorkLoopError as exc:
             warnings.append(f"no work loop: {exc}")

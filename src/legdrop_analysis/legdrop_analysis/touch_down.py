@@ -19,6 +19,15 @@ most precise exactly where the energy depends on it. For a spring-only leg
 there is no step (a ~ 0): T is found less precisely, but the force at T is
 zero and the energy error is second order.
 
+An unsprung foot changes this: its pad's force rises from zero at
+touch-down and the hip feels the foot's impact only later and gently,
+through the knee, so the position's onset comes late. When the force's first
+samples trace back to a start inside the last flight interval
+(:func:`force_rise_start`) and stand well above what the hip's acceleration
+step says (F / m for a massless foot), touch-down is that start and the
+force there is zero. A foot's impact pulse shorter than a few force samples
+is not resolved either way (README.md, known limits).
+
 Lift-off from the force: with the damper slack, only the spring acts on
 extension and the force returns to zero continuously; with joint friction
 the foot leaves before the compression is back to zero, so lift-off cannot
@@ -253,6 +262,47 @@ def force_zero_start(t: np.ndarray, f: np.ndarray, n_fit: int = 3) -> float:
     if slope <= 0.0:
         return -np.inf
     return float(t[0] - intercept / slope)
+
+
+def force_rise_start(t: np.ndarray, f: np.ndarray, t_before: float, n_fit: int = 3) -> float | None:
+    """Where a force that rises from zero between two samples started, or None.
+
+    ``t``, ``f``: the first contact samples (the first above the contact
+    threshold first); ``t_before``: the last sample before them. The force's
+    trend is the parabola through the first ``n_fit`` samples (a line
+    through two when there are only two, or when the parabola does not
+    rise to the first sample from a zero in range); its zero on the branch
+    rising to the first sample is returned when it lies in [t_before, t[0]],
+    i.e. the force started inside the last flight interval. A force that
+    steps at touch-down (a damper on a massless foot) extrapolates to zero
+    before ``t_before``: None.
+    """
+    t = np.asarray(t, dtype=np.float64)[:n_fit]
+    f = np.asarray(f, dtype=np.float64)[:n_fit]
+    if len(t) < 2 or not np.isfinite(t_before) or f[0] <= 0.0:
+        return None
+    x = (t - t[0]) / _SCALE_S
+    lo = (t_before - t[0]) / _SCALE_S
+    candidates = []
+    if len(t) >= 3:
+        c2, c1, c0 = np.polyfit(x, f, 2)
+        if c1 > 0.0:  # rising at the first sample
+            disc = c1 * c1 - 4.0 * c2 * c0
+            if abs(c2) < 1e-12 * abs(c1):
+                candidates.append(-c0 / c1)
+            elif disc >= 0.0:
+                # the root nearest the first sample on its rising side
+                roots = np.sort(np.roots([c2, c1, c0]).real)
+                before = roots[roots <= 0.0]
+                if len(before):
+                    candidates.append(float(before[-1]))
+    slope = (f[1] - f[0]) / (x[1] - x[0])
+    if slope > 0.0:
+        candidates.append(-f[0] / slope)
+    for root in candidates:
+        if lo <= root <= 0.0:
+            return float(t[0] + root * _SCALE_S)
+    return None
 
 
 def extrapolate_start(t: np.ndarray, f: np.ndarray, t0: float, n_fit: int = 3) -> float:

@@ -110,13 +110,17 @@ def compute_work_loop(
     encoder_span: int,
     force_span: int,
     n_extrapolate: int = 3,
+    force_touch_down: float | None = None,
 ) -> WorkLoop:
     """The work loop of a contact from touch-down to ``t_end``.
 
     ``t_enc, y_enc`` and ``t_force, f_force``: raw good samples (any window
     that covers the contact; samples outside (t_TD, t_end) are ignored).
     ``t_end`` is the lift-off time when ``lifted_off``, else the end of the
-    part of the contact to analyse (no lift-off).
+    part of the contact to analyse (no lift-off). ``force_touch_down``: the
+    force's right limit at touch-down when it is known (0 for a force that
+    rises from zero there); by default it is extrapolated back from the
+    first ``n_extrapolate`` contact samples (a damper's step).
     """
     t_enc = np.asarray(t_enc, dtype=np.float64)
     y_enc = np.asarray(y_enc, dtype=np.float64)
@@ -135,7 +139,10 @@ def compute_work_loop(
 
     ce = y_touch_down - moving_average(ye, encoder_span)
     fs = moving_average(ff, force_span)
-    f_td = extrapolate_start(tf, fs, t_touch_down, n_extrapolate)
+    if force_touch_down is None:
+        f_td = extrapolate_start(tf, fs, t_touch_down, n_extrapolate)
+    else:
+        f_td = float(force_touch_down)
 
     # c at t_end: straight line through the last two position samples.
     slope_end = (ce[-1] - ce[-2]) / (te[-1] - te[-2])
