@@ -198,25 +198,25 @@ def pulse_duration(stiffness: float, mass: float) -> float:
     return math.pi / math.sqrt(stiffness / mass)
 
 
-def first_pulse(run: Campaign) -> float:
-    """Measured: touch-down to the first minimum of the true plate force (ms)."""
-    durations = []
+def rise_time(run: Campaign) -> float:
+    """Measured: touch-down to the impact pulse's peak, the first maximum of the
+    true plate force (ms, mean of the drops)."""
+    rises = []
     for d in run.drops:
-        t = d.t_touch_down_s + np.arange(1, 40001) * 1e-6
+        t = d.t_touch_down_s + np.arange(1, 20001) * 1e-6
         f = run.ground_force(t)
-        k_peak = int(np.argmax(f[:20000]))
-        rising = np.flatnonzero(np.diff(f[k_peak:]) > 0)
-        durations.append(1e3 * (t[k_peak + int(rising[0])] - d.t_touch_down_s))
-    return float(np.mean(durations))
+        falling = np.flatnonzero(np.diff(f) < 0)
+        rises.append(1e3 * (t[int(falling[0])] - d.t_touch_down_s) if len(falling) else 20.0)
+    return float(np.mean(rises))
 
 
 def pulse(trials: int, seed: int) -> None:
     print("\n## E_effective against e_loop_j by the foot's impact pulse (default spans),")
     print("## mean (worst drop); pulse = half period of the 15 g foot on the pad's stiffness,")
-    print("## measured = touch-down to the first minimum of the true force (spring_only)")
+    print("## rise = touch-down to the pulse's peak, the true force's first maximum (spring_only)")
     print("## overdamped: whether the overdamped setup stops without lift-off (14 cm) on this pad")
     print(
-        f"{'pad N/m':>8s} {'pulse ms':>8s} {'measured':>8s} "
+        f"{'pad N/m':>8s} {'pulse ms':>8s} {'rise ms':>8s} "
         + " ".join(f"{s:>18s}" for s in SETUPS)
         + "  overdamped"
     )
@@ -226,7 +226,7 @@ def pulse(trials: int, seed: int) -> None:
         for setup in SETUPS:
             m = measure(setup, "free", trials, seed, params={"pad_stiffness_npm": k})
             if setup == "spring_only":
-                measured = first_pulse(m.run)
+                measured = rise_time(m.run)
             cells.append(pct(m.errors("default")))
         over = simulate_campaign(
             "overdamped", "free", trials=1, seed=seed,

@@ -56,6 +56,7 @@ from legdrop_analysis.stream_assembly import Losses, SampleSeries
 from legdrop_analysis.touch_down import (
     OnsetError,
     estimate_internal_phase,
+    extrapolate_start,
     force_rise_start,
     force_zero_crossing,
     force_zero_start,
@@ -95,9 +96,9 @@ class AnalysisSettings:
     td_search_s: float = 0.003
     td_flight_s: float = 0.010
     td_contact_s: float = 0.004
-    #: Touch-down from the force's rise instead of the position when the
-    #: force at the position's touch-down exceeds the hip's acceleration step
-    #: times the mass by this many body weights (an unsprung foot's impact).
+    #: An unsprung foot's impact: the force at the position's touch-down
+    #: exceeds the hip's acceleration step times the mass by this many body
+    #: weights; touch-down is then taken from the force (see _analyse).
     impact_margin_bw: float = 0.5
     lo_check_s: float = 0.010
     lo_tolerance_s: float = 0.003
@@ -550,17 +551,30 @@ class DropAnalyser:
             t_td, y_td, v_td, rms = onset.t, onset.y, onset.v, onset.rms_m
             first = tf >= contact.t_start
             t_rise = force_rise_start(tf[first], ff[first], contact.t_before)
+            # A force that steps at touch-down steps the hip's acceleration by
+            # F / m (a massless foot: the plate force is the leg's). Force well
+            # above that when the hip left its flight is an unsprung foot's
+            # impact on its pad, which the hip feels only later and gently,
+            # through the knee; the pad's force rises from zero.
+            f_hip = mass * max(onset.accel_step, 0.0) + s.impact_margin_bw * weight
             if t_rise is not None and (
-                float(np.interp(t_td, [t_rise, tf[first][0]], [0.0, ff[first][0]]))
-                > mass * max(onset.accel_step, 0.0) + s.impact_margin_bw * weight
+                float(np.interp(t_td, [t_rise, tf[first][0]], [0.0, ff[first][0]])) > f_hip
             ):
-                # The force rose from zero inside the last flight interval and
-                # stood well above what the hip's acceleration step says (F / m
-                # for a massless foot) when the hip left its flight: an unsprung
-                # foot's impact on its pad, which the hip feels only later and
-                # gently, through the knee. The force's start is touch-down.
+                # ... and the first samples trace its rise back: that is touch-down
                 t_new, f_start = t_rise, 0.0
                 td_from = "force rise"
+            elif (
+                first.any()
+                and math.isfinite(contact.t_before)
+                and extrapolate_start(tf[first], ff[first], t_td, 3) > f_hip
+            ):
+                # ... but the samples came after its peak: where it began between
+                # the last flight sample and the first contact sample is unknown,
+                # and extrapolating the falling samples back invents force. The
+                # pulse is taken to rise from zero at the last flight sample (the
+                # plain trapezoid over the samples; README.md, known limits).
+                t_new, f_start = min(t_td, contact.t_before), 0.0
+                td_from = "impact pulse"
             else:
                 # The force cannot be negative in contact: touch-down is not
                 # before the zero of the line through the first force samples.
