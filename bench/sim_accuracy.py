@@ -15,7 +15,8 @@ Prints the figures README.md states in "Analysis: drops and work loops":
   pulse (the foot pad's stiffness), i.e. what a 1 kHz force channel can
   resolve;
 - slow: the viscous work of the slow drops (hand speed) with the orifice
-  damper and with the paper's linear one.
+  damper and with the paper's linear one;
+- overdamped: the overdamped setup's truth (it stops without lift-off).
 
     .venv/bin/python bench/sim_accuracy.py [--trials 5] [--seed 11] [--only accuracy,slow]
 
@@ -239,6 +240,26 @@ def pulse(trials: int, seed: int) -> None:
         )
 
 
+def overdamped(trials: int, seed: int) -> None:
+    print("\n## overdamped setup, default bench (truth, mJ, mean): friction, impact, viscous,")
+    print("## peak force (body weights), max compression, lift-off; slow loop, viscous in slow")
+    free = simulate_campaign("overdamped", "free", trials=trials, seed=seed).drops
+    slow_drops = simulate_campaign("overdamped", "slow", trials=trials, seed=seed).drops
+
+    def mj(key: str, ds: list[DropTruth]) -> float:
+        return 1e3 * float(np.mean([getattr(d, key) for d in ds]))
+
+    bw = np.mean([d.peak_force_n / (d.mass_kg * 9.81) for d in free])
+    print(
+        f"overdamped       {mj('e_cfriction_j', free):6.1f} {mj('e_impact_j', free):6.1f}"
+        f" {mj('e_viscous_j', free):6.1f}  {bw:4.1f} bw"
+        f"  {1e3 * np.mean([d.max_compression_m for d in free]):.1f} mm"
+        f"  lift-off {'yes' if any(d.lifted_off for d in free) else 'no'}"
+        f"  slow loop {mj('e_loop_j', slow_drops):6.1f}"
+        f"  viscous {mj('e_viscous_j', slow_drops):6.2f}"
+    )
+
+
 def slow(trials: int, seed: int) -> None:
     print("\n## viscous work of the slow drops (truth, mJ, mean of the trials):")
     print("## orifice damper (default) / the paper's linear damper, at 3 cm/s and 6 cm/s")
@@ -262,7 +283,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=5)
     parser.add_argument("--seed", type=int, default=11)
-    parser.add_argument("--only", default="accuracy,composition,pulse,slow")
+    parser.add_argument("--only", default="accuracy,composition,pulse,slow,overdamped")
     args = parser.parse_args()
     parts = set(args.only.split(","))
     print(f"sim_accuracy: {args.trials} trials per campaign, seed {args.seed};", end=" ")
@@ -276,6 +297,8 @@ def main() -> None:
         pulse(args.trials, args.seed)
     if "slow" in parts:
         slow(3, args.seed)
+    if "overdamped" in parts:
+        overdamped(3, args.seed)
     print(f"\n({time.perf_counter() - start:.0f} s)")
 
 
