@@ -16,7 +16,8 @@ Prints the figures README.md states in "Analysis: drops and work loops":
   resolve;
 - slow: the viscous work of the slow drops (hand speed) with the orifice
   damper and with the paper's linear one;
-- overdamped: the overdamped setup's truth (it stops without lift-off).
+- overdamped: the overdamped setup's truth (it stops without lift-off);
+- ablation: spring_only drops with the sensor effects switched off in turn.
 
     .venv/bin/python bench/sim_accuracy.py [--trials 5] [--seed 11] [--only accuracy,slow]
 
@@ -240,6 +241,29 @@ def pulse(trials: int, seed: int) -> None:
         )
 
 
+def ablation(trials: int, seed: int) -> None:
+    print("\n## spring_only, massless foot: E_effective against e_loop_j with sensor effects")
+    print("## switched off (the analysis told the encoder's internal rate where it is off)")
+    cases = {
+        "all sensor effects": {},
+        "no force noise, no ADC steps": {"force_noise_n": 0.0, "force_quantise": False},
+        "no encoder noise, no counts": {"encoder_noise_m": 0.0, "encoder_quantise": False},
+        "no encoder internal clock": {"encoder_internal_rate_hz": 0.0},
+        "ideal sensors": {
+            "force_noise_n": 0.0, "force_quantise": False, "encoder_noise_m": 0.0,
+            "encoder_quantise": False, "encoder_internal_rate_hz": 0.0,
+        },
+    }  # fmt: skip
+    for name, params in cases.items():
+        rate = params.get("encoder_internal_rate_hz", 10400.0)
+        config = config_from_parameters({"foot_mass_kg": 0.0, **params})
+        run = simulate_campaign("spring_only", "free", trials=trials, seed=seed, config=config)
+        settings = AnalysisSettings(setup="spring_only", encoder_internal_rate_hz=rate)
+        got = feed(DropAnalyser(settings), run.encoder_table(STAMP0), run.force_table(STAMP0))
+        m = Measured(run, {"default": [first_contact_of(got, d) for d in run.drops]})
+        print(f"{name:30s} {pct(m.errors('default'))}")
+
+
 def overdamped(trials: int, seed: int) -> None:
     print("\n## overdamped setup, default bench (truth, mJ, mean): friction, impact, viscous,")
     print("## peak force (body weights), max compression, lift-off; slow loop, viscous in slow")
@@ -283,7 +307,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=5)
     parser.add_argument("--seed", type=int, default=11)
-    parser.add_argument("--only", default="accuracy,composition,pulse,slow,overdamped")
+    parser.add_argument("--only", default="accuracy,composition,pulse,slow,overdamped,ablation")
     args = parser.parse_args()
     parts = set(args.only.split(","))
     print(f"sim_accuracy: {args.trials} trials per campaign, seed {args.seed};", end=" ")
@@ -299,6 +323,8 @@ def main() -> None:
         slow(3, args.seed)
     if "overdamped" in parts:
         overdamped(3, args.seed)
+    if "ablation" in parts:
+        ablation(args.trials, args.seed)
     print(f"\n({time.perf_counter() - start:.0f} s)")
 
 
