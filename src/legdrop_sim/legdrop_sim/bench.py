@@ -876,9 +876,11 @@ def hand_motion(
     plus the foot's weight, and it compresses the foot's pad (a foot with
     mass stands on its pad, ``pad_stiffness_npm``; a massless foot on a
     rigid plate), so the leg is longer than the hip is high by the pad's
-    compression. The pad's damping does no work at hand speed (its force
-    ``c_pad * rate`` is below a millinewton) and is left out. Knee friction
-    holds the leg's length when the foot leaves the plate.
+    compression. The pad's damping is left out: at hand speed the pad
+    compresses at about 2 mm/s, where its Hunt-Crossley term (a d', a few
+    tenths of a percent of the pad's force) would work about 0.1 mJ in a
+    slow press. Knee friction holds the leg's length when the foot leaves
+    the plate.
     """
     dyn = _Dynamics(leg, damper, effects.replace(foot_mass_kg=0.0))
     mf_g = effects.foot_mass_kg * leg.gravity_mps2
