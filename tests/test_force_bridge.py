@@ -59,6 +59,36 @@ def test_stamps_follow_device_time_and_lie_before_the_receive_time():
     assert table[-1, STAMP] == pytest.approx(500.0 - bridge.latency_s)
 
 
+def test_a_bursts_newest_frame_is_bounded_by_the_chunk_it_arrived_in():
+    # Whole frames in bursts every 3 to 5 ms, each written the moment its
+    # newest frame is off the wire (no latency beyond the frame's own). The
+    # parser confirms that newest frame only with the next burst's sync word;
+    # its stamp must still come from the burst that carried it, or every
+    # stamp would be late by up to a burst interval.
+    rng = np.random.default_rng(3)
+    bridge = ForceBridge(CAL)
+    latency = bridge.latency_s
+    host0 = 50.0  # host time of device time 0 of the stream
+    t_us = np.arange(0, 20_000_000, 1000)  # 20 s of samples
+    sent, rows = 0, []
+    now = host0 + 0.01
+    while sent < len(t_us):
+        now += rng.uniform(3e-3, 5e-3)
+        due = int(np.searchsorted(t_us, (now - host0 - latency) * 1e6, side="right"))
+        if due > sent:
+            data = b"".join(
+                encode_frame(TYPE_SAMPLE, k & 0xFFFF, int(t_us[k]), 200) for k in range(sent, due)
+            )
+            rows.append(bridge.receive(data, now))
+            sent = due
+    table = np.vstack(rows)
+    truth = host0 + t_us[table[:, INDEX].astype(int)] * 1e-6
+    error = table[:, STAMP] - truth
+    settled = table[:, STAMP] > host0 + 5.0
+    assert np.all(error[settled] > -1e-6)  # never before the sample was taken
+    assert np.percentile(error[settled], 99) < 20e-6  # (up to a burst interval if bounded late)
+
+
 def test_after_the_port_was_away_the_first_sample_is_flagged():
     bridge = ForceBridge(CAL)
     first = feed(bridge, frames(list(range(10)), [200] * 10), 10.0)  # then the port closed

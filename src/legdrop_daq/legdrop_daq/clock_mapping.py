@@ -50,6 +50,7 @@ drift is fitted from 1 s on; measured: 1.5 to 3 s).
 from __future__ import annotations
 
 import itertools
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -160,9 +161,18 @@ class ClockMapper:
         """True once the stamps follow the estimate and it has a drift."""
         return self._fitted and abs(self._error) < 1e-6
 
-    def stamp(self, t_dev_us: np.ndarray, receive_s: float) -> np.ndarray:
+    def stamp(
+        self,
+        t_dev_us: np.ndarray,
+        receive_s: float,
+        arrived: tuple[tuple[int, float], ...] = (),
+    ) -> np.ndarray:
         """Host stamps (seconds) of samples taken at device times ``t_dev_us``
-        and received, all of them, by ``receive_s``."""
+        and received, all of them, by ``receive_s``.
+
+        ``arrived``: tighter bounds where they are known, as (k, arrived_s):
+        sample k of these was received by arrived_s already (an earlier
+        chunk carried it; see ForceBridge.receive)."""
         t = np.asarray(t_dev_us, dtype=np.int64)
         if t.size == 0:
             return np.empty(0)
@@ -172,7 +182,12 @@ class ClockMapper:
         if np.any(np.diff(u) <= 0) or (self._last_u is not None and u[0] <= self._last_u):
             raise ClockError("clock mapping: device times must increase")
         self.chunks += 1
-        self._add_bound(float(u[-1]), float(receive_s) - self.latency_s)
+        bounds = {len(u) - 1: float(receive_s)}
+        for i, arrived_s in arrived:
+            k = i % len(u)
+            bounds[k] = min(bounds.get(k, math.inf), float(arrived_s))
+        for k in sorted(bounds):
+            self._add_bound(float(u[k]), bounds[k] - self.latency_s)
 
         ideal = self._a + self._b * u
         if self._last_stamp is None:

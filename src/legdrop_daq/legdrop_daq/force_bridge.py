@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,6 +88,8 @@ class ForceBridge:
         self.parser = FrameParser()
         self.unwrap = FrameUnwrapper()
         self.clock = ClockMapper(self.latency_s)
+        #: (stream offset after a chunk, its receive time) of the recent chunks
+        self._arrivals: deque[tuple[int, float]] = deque(maxlen=256)
         self._shift = 0  # published index - unwrapped index
         self._after_gap = False  # the next sample follows an outage of the port
         self._last_index: int | None = None
@@ -101,13 +105,38 @@ class ForceBridge:
 
     def receive(self, data: bytes, receive_s: float) -> np.ndarray:
         """Rows (N x 4: index, stamp_s, force_n, flags) of the samples that
-        ``data``, received at ``receive_s`` (the node's clock), completes."""
-        return self._rows(self.parser.feed(data), receive_s)
+        ``data``, received at ``receive_s`` (the node's clock), completes.
+
+        The parser confirms a frame only when the bytes after it have come,
+        often with the next chunk; the clock's bound for the chunk's last
+        sample is the receive time of the chunk that held that frame's last
+        byte (a burst's newest frame would otherwise count as a burst
+        interval late)."""
+        self._arrivals.append((self.parser.bytes_fed + len(data), float(receive_s)))
+        frames = self.parser.feed(data)
+        ends = self.parser.sample_ends
+        if ends:
+            while len(self._arrivals) > 1 and self._arrivals[0][0] < ends[0]:
+                self._arrivals.popleft()  # chunks before this feed's first sample
+        return self._rows(frames, receive_s, self._arrived_by)
+
+    def _arrived_by(self, k: int) -> float | None:
+        """Receive time of the chunk that held the last byte of the k-th
+        sample frame of the last feed (None if not known)."""
+        ends = self.parser.sample_ends
+        if not -len(ends) <= k < len(ends):
+            return None
+        end = ends[k]
+        for chunk_end, chunk_s in self._arrivals:
+            if chunk_end >= end:
+                return chunk_s
+        return None
 
     def port_closed(self, receive_s: float) -> np.ndarray:
         """The port closed or vanished: the rows of what is left in the
         parser; the first sample after the port returns is marked."""
         rows = self._rows(self.parser.flush(), receive_s)
+        self._arrivals.clear()
         self._after_gap = True
         self.port_outages += 1
         return rows
@@ -129,7 +158,12 @@ class ForceBridge:
 
     # ------------------------------------------------------------------
 
-    def _rows(self, frames: list, receive_s: float) -> np.ndarray:
+    def _rows(
+        self,
+        frames: list,
+        receive_s: float,
+        arrived_by: Callable[[int], float | None] | None = None,
+    ) -> np.ndarray:
         samples = [s for s in map(self.unwrap.push, frames) if s is not None]
         if not samples:
             return np.empty((0, 4))
@@ -159,7 +193,16 @@ class ForceBridge:
                 self._shift += self._missing_by_clock(receive_s, behind)
             index[k] = sample.index + self._shift
         self._after_gap = False
-        stamps[start:] = self._stamp(t_us[start:], receive_s)
+        # The clock's bounds of the last stretch: its first sample too (a
+        # burst's newest frame, confirmed only now but carried by an earlier
+        # chunk: the tightest bound), each at the chunk that carried it.
+        arrived = []
+        if arrived_by is not None:
+            for k in {start, n - 1}:
+                arrived_s = arrived_by(k)
+                if arrived_s is not None:
+                    arrived.append((k - start, arrived_s))
+        stamps[start:] = self._stamp(t_us[start:], receive_s, tuple(arrived))
 
         force = self.calibration.to_newtons(counts)
         flags = np.where(ForceCalibration.at_rail(counts), int(ForceFlag.SATURATED), 0)
@@ -177,8 +220,10 @@ class ForceBridge:
         table[:, 3] = flags
         return table
 
-    def _stamp(self, t_us: np.ndarray, receive_s: float) -> np.ndarray:
-        return self.clock.stamp(t_us, receive_s) if len(t_us) else np.empty(0)
+    def _stamp(
+        self, t_us: np.ndarray, receive_s: float, arrived: tuple[tuple[int, float], ...] = ()
+    ) -> np.ndarray:
+        return self.clock.stamp(t_us, receive_s, arrived) if len(t_us) else np.empty(0)
 
     def _missing_by_clock(self, receive_s: float, behind: int) -> int:
         if self._last_stamp is None:

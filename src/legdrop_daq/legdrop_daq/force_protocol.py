@@ -259,6 +259,10 @@ class FrameParser:
         self._base = 0  # stream offset of _buf[0]
         self._anchor: tuple[int, int] | None = None  # seq, t_us of the last delivered sample
         self._last_end = 0  # stream offset just after the last delivered frame
+        #: Stream offsets (bytes fed before them) just after the last byte of
+        #: each sample frame the last feed delivered: where each was complete
+        #: on the wire, which can be a chunk before the one that confirmed it.
+        self.sample_ends: list[int] = []
         self._candidates: deque[_Candidate] = deque()
         self.crc_errors = 0
         self.rejected = 0
@@ -280,6 +284,7 @@ class FrameParser:
     def feed(self, data: bytes) -> list[Frame]:
         """The frames that ``data`` completes, in stream order."""
         self.bytes_fed += len(data)
+        self.sample_ends = []
         self._buf += data
         out: list[Frame] = []
         self._scan(out, final=False)
@@ -299,6 +304,7 @@ class FrameParser:
         the port was away) need no new lock.
         """
         out: list[Frame] = []
+        self.sample_ends = []
         self._scan(out, final=True)
         self._skip(len(self._buf) - self._pos)
         self._base += len(self._buf)
@@ -328,6 +334,7 @@ class FrameParser:
         unpack = _BODY.unpack_from
         find = buf.find
         append = out.append
+        sample_ends = self.sample_ends
         base = self._base
         while True:
             p = find(SYNC, pos)
@@ -368,6 +375,7 @@ class FrameParser:
                 if base + p != self._last_end:
                     self.resyncs += 1
                 self._last_end = base + end
+                sample_ends.append(base + end)
                 self._anchor = (seq, t_us)
                 self.delivered += 1
                 append(Frame(frame_type, seq, t_us, value))
@@ -494,6 +502,7 @@ class FrameParser:
         self._last_end = offset + FRAME_SIZE
         if frame.frame_type == TYPE_SAMPLE:
             self._anchor = (frame.seq, frame.t_us)
+            self.sample_ends.append(offset + FRAME_SIZE)
         self.delivered += 1
         out.append(frame)
 
