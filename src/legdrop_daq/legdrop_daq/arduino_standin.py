@@ -26,7 +26,12 @@ the node's whole serial path runs.
   :meth:`start` and keeps running, sending or not, until :meth:`stop`.
   It takes its first sample ``boot_s`` (0.1 s) after a start, as the Uno's
   bootloader waits before the sketch runs.
-- Bytes are written in bursts every ``burst_s`` (a random interval between
+- A sample's frame is written no sooner than ``wire_latency_us`` of device
+  time after its conversion start (default
+  :func:`~legdrop_daq.force_protocol.frame_latency_us`: the conversion and
+  the frame's 12 bytes at 250000 baud, as the Uno's UART takes them), so
+  the bridge's least-latency bound holds as it does on the hardware; then
+  bytes are written in bursts every ``burst_s`` (a random interval between
   the two values), as USB serial delivers them.
 - ``unplug()`` closes the pty (the bridge's reads fail as when a USB cable
   is pulled) and removes the link; ``replug()`` makes a new pty behind the
@@ -66,6 +71,7 @@ from legdrop_daq.force_protocol import (
     TYPE_SAMPLE,
     TYPE_STATUS,
     encode_frame,
+    frame_latency_us,
 )
 
 #: Columns of :meth:`ArduinoStandIn.truth`.
@@ -93,6 +99,7 @@ class ArduinoStandIn:
         clock: Callable[[], float] = time.time,
         seed: int = 0,
         waveform_clock: str = "device",
+        wire_latency_us: float | None = None,
     ) -> None:
         if waveform_clock not in ("device", "host"):
             raise StandInError(f"waveform_clock must be 'device' or 'host', got {waveform_clock!r}")
@@ -107,6 +114,11 @@ class ArduinoStandIn:
         self.reset_on_open = reset_on_open
         self.boot_s = float(boot_s)
         self.burst_s = burst_s
+        if wire_latency_us is None:
+            wire_latency_us = frame_latency_us()
+        self.wire_latency_us = float(wire_latency_us)
+        if not (math.isfinite(self.wire_latency_us) and self.wire_latency_us >= 0):
+            raise StandInError(f"wire_latency_us must be >= 0, got {wire_latency_us!r}")
         self.clock = clock
         self._rng = np.random.default_rng(seed)
         self._lock = threading.Lock()
@@ -271,7 +283,7 @@ class ArduinoStandIn:
         now_us = self._device_us(now)
         while True:
             t_us = self._boot_us + self._next_k * SAMPLE_PERIOD_US
-            if t_us > now_us:
+            if t_us + self.wire_latency_us > now_us:  # its last byte is not off the UART yet
                 break
             seq = self._next_k - 1
             counts = self._counts(
