@@ -187,10 +187,10 @@ def test_every_drop_is_found_once(session, setup, mode):
 # the reader threads of two busy processes on a shared 2-core machine; the
 # bridge cannot see the fixed part of a one-way latency), and the 15 g
 # foot's impact pulse is not resolved at 1 kHz (README.md, known limits).
-# Measured: spring_only free drops -25 to +9 % on average (single drops up
-# to 57 %), hydraulic_1214H free -8 to -1 % (up to 23 %), slow drops within
-# 0.8 to 1.4 %; E_impact 6 to 20 mJ off. A per-contact lag fit from the data
-# (F = m (y'' + g)) is not done.
+# Measured (three runs, 2026-12-13): spring_only free drops -25 to +9 % on
+# average (single drops up to 57 %), hydraulic_1214H free -8 to -6 % (up to
+# 23 %), slow drops within 0.8 to 1.4 %; E_impact 6 to 21 mJ off. A
+# per-contact lag fit from the data (F = m (y'' + g)) is not done.
 NOT_MET = pytest.mark.xfail(
     reason="not met yet: force stamp lag of the serial path and the foot's impact pulse"
     " (see the comment above)",
