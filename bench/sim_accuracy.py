@@ -17,7 +17,9 @@ Prints the figures README.md states in "Analysis: drops and work loops":
 - slow: the viscous work of the slow drops (hand speed) with the orifice
   damper and with the paper's linear one;
 - overdamped: the overdamped setup's truth (it stops without lift-off);
-- ablation: spring_only drops with the sensor effects switched off in turn.
+- ablation: spring_only drops with the sensor effects switched off in turn;
+- alignment: free drops whose force stamps are put 0.3 ms late, analysed
+  with force_alignment fit (README.md, "The lag of the force stamps").
 
     .venv/bin/python bench/sim_accuracy.py [--trials 5] [--seed 11] [--only accuracy,slow]
 
@@ -303,11 +305,40 @@ def slow(trials: int, seed: int) -> None:
         )
 
 
+def alignment(trials: int, seed: int, lag_s: float = 300e-6) -> None:
+    print(f"\n## force stamps {lag_s * 1e6:.0f} us late, force_alignment fit, default bench:")
+    print("## E_effective against e_loop_j, mean (worst drop); applied lag minus the true one,")
+    print("## mean (worst) in us; and without any lag, alignment off, for comparison")
+    for setup in SETUPS:
+        run = simulate_campaign(setup, "free", trials=trials, height_m=0.14, seed=seed)
+        force = run.force_table(STAMP0)
+        lagged = force.copy()
+        lagged[:, 1] += lag_s
+        rows = {}
+        for name, table, mode in (("fit", lagged, "fit"), ("off", force, "off")):
+            settings = AnalysisSettings(setup=setup, force_alignment=mode)
+            got = feed(DropAnalyser(settings), run.encoder_table(STAMP0), table)
+            rows[name] = Measured(run, {"default": [first_contact_of(got, d) for d in run.drops]})
+        applied = np.array([r.figures["force_lag_s"] for r in rows["fit"].results["default"]])
+        err_us = 1e6 * (applied - lag_s)
+        refused = sum(
+            r.figures.get("force_lag_fit_refused") is not None
+            for r in rows["fit"].results["default"]
+        )
+        print(
+            f"{setup:16s} fit {pct(rows['fit'].errors('default')):>20s}"
+            f"  lag {err_us.mean():+5.0f} ({np.abs(err_us).max():4.0f}) us, {refused} refused"
+            f"   no lag, off {pct(rows['off'].errors('default')):>20s}"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=5)
     parser.add_argument("--seed", type=int, default=11)
-    parser.add_argument("--only", default="accuracy,composition,pulse,slow,overdamped,ablation")
+    parser.add_argument(
+        "--only", default="accuracy,composition,pulse,slow,overdamped,ablation,alignment"
+    )
     args = parser.parse_args()
     parts = set(args.only.split(","))
     print(f"sim_accuracy: {args.trials} trials per campaign, seed {args.seed};", end=" ")
@@ -325,6 +356,8 @@ def main() -> None:
         overdamped(3, args.seed)
     if "ablation" in parts:
         ablation(args.trials, args.seed)
+    if "alignment" in parts:
+        alignment(args.trials, args.seed)
     print(f"\n({time.perf_counter() - start:.0f} s)")
 
 

@@ -94,14 +94,30 @@ _PARAMETERS: dict[str, tuple[Any, str, str | None]] = {
         "AS5311 internal sampling rate; 0 = reads are instantaneous",
         "encoder_internal_rate_hz",
     ),
+    "force_alignment": (
+        _BASE.force_alignment,
+        "force stamps against position: 'off', 'fixed' (by force_lag_s) or 'fit'",
+        "force_alignment",
+    ),
+    "force_lag_s": (
+        _BASE.force_lag_s,
+        "lag of the force stamps, s (fixed; or until a fit is accepted)",
+        "force_lag_s",
+    ),
+    "force_lag_history": (
+        _BASE.force_lag_history,
+        "fitted lags whose median moves the force stamps",
+        "force_lag_history",
+    ),
     "setup": ("", "setup label; '' = from legdrop/condition", "setup"),
     "orifice": ("", "orifice; '' = from legdrop/condition", "orifice"),
     "mode": ("", "'' = from the touch-down speed; 'free' or 'slow'", "mode"),
     "report_period_s": (1.0, "/diagnostics period", None),
     "idle_exit_s": (0.0, "exit once the streams are silent this long; 0 = never", None),
 }
-_INTS = ("encoder_span_samples", "force_span_samples")
-_STRINGS = ("filter_preset", "setup", "orifice", "mode")
+_INTS = ("encoder_span_samples", "force_span_samples", "force_lag_history")
+_STRINGS = ("filter_preset", "setup", "orifice", "mode", "force_alignment")
+_SIGNED = ("force_lag_s",)
 
 
 def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
@@ -116,7 +132,8 @@ def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"parameter {name} must be a whole number, got {value!r}")
         else:
-            value = check_float(name, value, minimum=0.0, positive=name == "mass_kg")
+            minimum = None if name in _SIGNED else 0.0
+            value = check_float(name, value, minimum=minimum, positive=name == "mass_kg")
         if field is not None:
             fields[field] = value
     settings = AnalysisSettings(**fields)

@@ -28,6 +28,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, TextIO
 
+from legdrop_analysis.alignment import ALIGNMENT_MODES
 from legdrop_analysis.composition import SPRING_ONLY, SetupComposition, compose
 from legdrop_analysis.filters import DEFAULT, FilterError, preset
 from legdrop_analysis.offline import Report, analyze_bags
@@ -55,6 +56,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--encoder-internal-rate-hz",
         type=float,
         help="AS5311 internal sampling rate (default 10400; 0 = reads are instantaneous)",
+    )
+    p.add_argument(
+        "--force-alignment",
+        choices=ALIGNMENT_MODES,
+        default="off",
+        help="force stamps against position: off, fixed (--force-lag-s) or fit (README)",
+    )
+    p.add_argument(
+        "--force-lag-s", type=float, default=0.0, help="lag of the force stamps, s (default 0)"
     )
     p.add_argument("--setup", default="", help="setup label for every drop (default: condition)")
     p.add_argument("--orifice", default="", help="orifice for every drop (default: condition)")
@@ -85,6 +95,8 @@ def settings_from(args: argparse.Namespace) -> AnalysisSettings:
         "setup": args.setup,
         "orifice": args.orifice,
         "mode": args.mode,
+        "force_alignment": args.force_alignment,
+        "force_lag_s": args.force_lag_s,
     }
     if args.mass_kg is not None:
         values["mass_kg"] = args.mass_kg

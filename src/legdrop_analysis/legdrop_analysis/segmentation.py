@@ -51,6 +51,13 @@ from typing import Any
 
 import numpy as np
 
+from legdrop_analysis.alignment import (
+    ALIGNMENT_MODES,
+    AlignmentError,
+    LagFit,
+    LagTracker,
+    estimate_force_lag,
+)
 from legdrop_analysis.filters import DEFAULT, FilterSpans
 from legdrop_analysis.stream_assembly import Losses, SampleSeries
 from legdrop_analysis.touch_down import (
@@ -115,6 +122,18 @@ class AnalysisSettings:
     #: that clock in the flight before each contact and puts every position
     #: at the time of its internal sample. 0 = reads are instantaneous.
     encoder_internal_rate_hz: float = INTERNAL_RATE_HZ
+    #: Force against position (:mod:`legdrop_analysis.alignment`): the force
+    #: stamps of a contact are moved back by its lag before anything else is
+    #: located or integrated. "off": the stamps as they come; "fixed": every
+    #: contact by ``force_lag_s``; "fit": each contact by the lag fitted from
+    #: F = m (y'' + g): by the median of the last ``force_lag_history``
+    #: accepted fits, this contact's included (the lag of a serial path is
+    #: steady; one contact's fit scatters by tens of microseconds); before
+    #: any fit is accepted (slow drops, weak or short contacts are refused)
+    #: by ``force_lag_s``.
+    force_alignment: str = "off"
+    force_lag_s: float = 0.0
+    force_lag_history: int = 5
 
     def __post_init__(self) -> None:
         FilterSpans(self.encoder_span, self.force_span)  # checks the spans
@@ -152,6 +171,20 @@ class AnalysisSettings:
                 "contact_threshold_n must be >= 0 (0 = automatic),"
                 f" got {self.contact_threshold_n!r}"
             )
+        if self.force_alignment not in ALIGNMENT_MODES:
+            raise SettingsError(
+                f"force_alignment must be one of {', '.join(ALIGNMENT_MODES)},"
+                f" got {self.force_alignment!r}"
+            )
+        lag = self.force_lag_s
+        if not (
+            isinstance(lag, (int, float)) and not isinstance(lag, bool) and math.isfinite(lag)
+            and abs(lag) < 0.1
+        ):  # fmt: skip
+            raise SettingsError(f"force_lag_s must be a number of seconds under 0.1, got {lag!r}")
+        history = self.force_lag_history
+        if isinstance(history, bool) or not (isinstance(history, int) and history >= 1):
+            raise SettingsError(f"force_lag_history must be a whole number >= 1, got {history!r}")
         rate = self.encoder_internal_rate_hz
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate >= 0):
             raise SettingsError(f"encoder_internal_rate_hz must be >= 0, got {rate!r}")
@@ -285,6 +318,7 @@ class DropAnalyser:
         self._previous: DropResult | None = None
         self._previous_release = -math.inf
         self._drop_index = 0
+        self.lags = LagTracker(self.settings.force_lag_history)
 
     def reset(self, reason: str) -> None:
         """Forget every sample and contact (a jump back in time, a restart)."""
@@ -534,6 +568,21 @@ class DropAnalyser:
         te, ye = self.encoder.window(t0, t1)
         tf, ff = self.force.window(t0, t1)
         te = self._sample_times(te, ye, t0, lo_edge, warnings)
+        # Reads that came late, one after the other, can return one internal
+        # sample twice: it is one position, at one time.
+        once = np.concatenate(([True], np.diff(te) > 0))
+        if not once.all():
+            te, ye = te[once], ye[once]
+        lag, lag_from, lag_fit = self._force_lag(te, ye, tf, ff, contact, mass)
+        if lag:
+            tf = tf - lag
+            contact = replace(
+                contact,
+                t_start=contact.t_start - lag,
+                t_before=contact.t_before - lag,
+                t_release=contact.t_release - lag,
+                t_last=contact.t_last - lag,
+            )
 
         # Touch-down from the position; the force brackets it.
         td_from = "position"
@@ -718,12 +767,50 @@ class DropAnalyser:
             losses_f=losses_f,
             lifted=lifted,
         )
+        figures["force_lag_s"] = float(lag)
+        figures["force_lag_from"] = lag_from
+        if lag_fit is not None:
+            figures["force_lag_fit_s"] = _plain(lag_fit.lag_s)
+            figures["force_lag_fit_std_s"] = _plain(lag_fit.std_s)
+            figures["force_lag_fit_mass_kg"] = _plain(lag_fit.mass_kg)
+            figures["force_lag_fit_refused"] = None if lag_fit.ok else lag_fit.reason
         result = DropResult(figures=figures, loop=loop, warnings=warnings)
         if loop is not None:
             self._previous = result
         if bounce == 0:
             self.drops += 1
         return result
+
+    def _force_lag(  # noqa: PLR0917 - the contact's four sample arrays
+        self,
+        te: np.ndarray,
+        ye: np.ndarray,
+        tf: np.ndarray,
+        ff: np.ndarray,
+        contact: _Contact,
+        mass: float,
+    ) -> tuple[float, str, LagFit | None]:
+        """How far to move this contact's force stamps back, where that
+        came from ("off", "fixed", "median of N fit(s)"), and the contact's
+        own fit (None unless force_alignment is "fit")."""
+        s = self.settings
+        if s.force_alignment == "off":
+            return 0.0, "off", None
+        if s.force_alignment == "fixed":
+            return s.force_lag_s, "fixed", None
+        try:
+            fit = estimate_force_lag(
+                te, ye, tf, ff, t_first=contact.t_start, t_last=contact.t_last, mass_kg=mass
+            )
+        except AlignmentError as exc:
+            fit = LagFit(math.nan, math.nan, math.nan, math.nan, math.nan, 0, False, str(exc))
+        if self.lags.history != s.force_lag_history:
+            self.lags = self.lags.resized(s.force_lag_history)
+        self.lags.add(fit)
+        running = self.lags.value
+        if running is None:
+            return s.force_lag_s, "fixed", fit
+        return running, f"median of {self.lags.count} fit(s)", fit
 
     def _sample_times(
         self, te: np.ndarray, ye: np.ndarray, t0: float, t_flight_end: float, warnings: list[str]
@@ -738,15 +825,7 @@ class DropAnalyser:
         except OnsetError:
             warnings.append("encoder's internal clock not found (no flight before the contact)")
             return te - 0.5 / rate
-        times = internal_sample_times(te, phase, rate)
-        # Two reads of one internal sample: keep the time base increasing.
-        repeated = np.concatenate(([False], np.diff(times) <= 0))
-        if repeated.any():
-            times = times.copy()
-            times[repeated] = np.nan
-            keep = ~np.isnan(times)
-            return np.where(keep, times, te)  # (never at 8 kHz against 10.4 kHz)
-        return times
+        return internal_sample_times(te, phase, rate)
 
     def _figures(
         self,

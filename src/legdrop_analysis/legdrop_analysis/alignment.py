@@ -1,0 +1,688 @@
+"""Force against position: the lag between the two streams' stamps, from the data.
+
+The encoder and the force channel stamp their samples on different device
+clocks. The force bridge maps the Arduino's micros() onto the host clock
+from the fastest deliveries it sees, so whatever latency the serial path
+adds at least (USB frames, the 16U2, the driver; on the emulated bench a pty
+and a reader thread), the error of that mapping, and the delay of an
+anti-alias filter in front of the ADC stay in its stamps: every force
+sample is stamped ``lag`` after the moment it describes. A lag bends the
+work loop (the integral of F dc): the loading branch reads the force of an
+earlier compression and the return branch that of a later one. On the
+simulated bench 0.1 ms of lag moves E_effective by 5.5 mJ for a spring-only
+leg (14 % of its 40 mJ loop), 5.4 mJ for the diaphragm, 3 mJ for
+hydraulic_1214H and 1 mJ for hydraulic_1210M.
+
+Both sensors see the same motion. With the hip a point mass m on a
+(nearly) massless leg, the vertical ground reaction force in contact is
+
+    F(t) = m (y''(t) + g)
+
+(joint friction is internal to the leg; an unsprung foot of mass m_f
+resting on the plate makes it m_hip y'' + m g, and its ringing after
+impact adds a pulse the model does not describe). :func:`estimate_force_lag`
+fits that relation over a contact:
+
+- the acceleration from the 8 kHz position: a local quadratic fitted by
+  least squares at every point, weighted with the biweight
+  (1 - (dt / h)^2)^2 over +-h = ``half_width_s`` (4 ms); a centred fit does
+  not shift the signal in time, and its smooth weights keep the estimate
+  smooth from one point to the next (:func:`local_acceleration`). The
+  positions are taken at the times of the AS5311's internal samples (the
+  analysis finds that clock's phase), put on a uniform grid by cubic
+  interpolation, and the fit is a convolution;
+- the same smoothing for the force (``match_force``): a local fit returns
+  the true acceleration smoothed with a known bump, the second integral of
+  its weights (:func:`_acceleration_kernel`); the force samples are smoothed
+  with the same bump, so that the two smoothed signals obey F = m (y'' + g)
+  exactly, whatever the smoothing does to a fast-changing force (without
+  it a strongly damped contact came out 25 to 55 us off, noise-free);
+- the fit: for each candidate lag the smoothed force at its samples is
+  compared with ``mass * a(t - lag) + offset`` by linear least squares in
+  mass and offset (they take up a foot's weight and hip mass, a force
+  channel's gain and zero error); the lag of least residual comes from a
+  grid of one position period (125 us) over +-``max_lag_s`` (5 ms), a grid
+  ten times finer around its best point and a parabola through the best
+  three. The mass is fitted (``fit_mass``): held at the condition's mass,
+  the 15 g foot of the simulator (the fitted mass is the hip's, 0.393 kg of
+  0.408) put the lag 200 to 900 us off. The fitted mass is reported, and a
+  mass off the condition's by more than ``mass_tolerance`` refuses the fit;
+- what the model does not describe is left out: the first
+  ``half_width_s`` + ``skip_s`` after the first contact sample (the
+  smoothing must not reach back across touch-down's step) and the last
+  ``half_width_s`` + 1 ms before lift-off; samples below
+  ``min_force_fraction`` of the peak; the neighbourhood (+-h + 1 ms) of a
+  step in the force (a damper's cable going slack or friction reversing at
+  mid-stance, a knee that sticks: a step between 1 kHz samples cannot be
+  smoothed like the acceleration is; found from the force's third
+  differences); then, from the residuals of a first fit, samples beyond
+  ``outlier_sigmas`` robust standard deviations, and a foot's ringing at
+  the start (every sample before the first run of five good ones); the fit
+  is repeated without them (up to four times). Only the first
+  ``max_fit_s`` of a contact is used (a contact at rest adds nothing);
+- how well it is determined: the standard error of the lag from the
+  least-squares covariance in (lag, offset, mass), widened by the
+  residuals' correlation (:func:`_lag_std`).
+
+A fit is refused (``LagFit.ok`` False, ``LagFit.reason`` says why) when the
+contact leaves fewer than ``min_samples`` force samples, the standard error
+exceeds ``max_std_s``, the best lag lies on the edge of the search range,
+the fitted mass is off, or the model leaves more than ``max_rms_fraction``
+of the force's variation unexplained. Slow drops are refused (their force
+changes over seconds: no lag in it), so are short or weak contacts.
+
+Measured (README.md, "The lag of the force stamps"): on simulated free
+drops the lag comes out within 9 to 17 us RMS for spring-only and
+diaphragm legs, 20 to 40 us for hydraulic_1214H, about 100 to 200 us for
+hydraulic_1210M (whose force hardly changes; it matters least there).
+
+:class:`LagTracker` keeps the accepted lags of recent contacts; a contact
+whose own fit is refused takes their median (by default the last one:
+the lag wanders by hundreds of microseconds between drops on the emulated
+bench).
+
+Everything here is a function of the samples given (stamps and values),
+never of batch boundaries or arrival times, so the live node and the offline
+command get the same lag and the same energies. Plain numpy, no ROS.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+G = 9.81
+
+#: What the lag alignment can do (AnalysisSettings.force_alignment).
+ALIGNMENT_MODES = ("fit", "fixed", "off")
+
+
+class AlignmentError(ValueError):
+    """Input the lag fit cannot use (the message says what was wrong)."""
+
+
+@dataclass(frozen=True)
+class LagFitSettings:
+    """How the lag of a contact is fitted (see the module doc; times in
+    seconds, forces in newtons). The defaults were chosen on simulated and
+    closed-form drops (README.md)."""
+
+    max_lag_s: float = 0.005  # the search range, +-
+    grid_s: float = 100e-6  # coarse grid (rounded to whole position periods)
+    half_width_s: float = 4e-3  # of the smoothing (acceleration and force)
+    degree: int = 2  # of the local polynomial
+    skip_s: float = 1e-3  # after touch-down, beyond the smoothing's half width
+    ring_s: float = 0.025  # a foot's ringing is looked for this long
+    outlier_sigmas: float = 5.0
+    step_sigmas: float = 8.0
+    noise_floor_n: float = 0.02  # robust spreads are taken as at least this
+    min_force_fraction: float = 0.1  # of the peak force
+    min_samples: int = 20
+    max_std_s: float = 50e-6  # a larger standard error refuses the fit
+    mass_tolerance: float = 0.25  # relative, fitted mass against the condition's
+    max_rms_fraction: float = 0.1  # residual RMS against the force's spread
+    fit_mass: bool = True
+    max_fit_s: float = 0.2  # of a contact, from its first sample
+    #: Gaps in the positions up to this long (late, lost or flagged reads)
+    #: are bridged by the cubic interpolation; a longer one leaves out the
+    #: accelerations whose window reaches over it.
+    max_gap_s: float = 3e-3
+    match_force: bool = True
+
+    def __post_init__(self) -> None:
+        positive = ("max_lag_s", "grid_s", "half_width_s", "ring_s", "outlier_sigmas",
+                    "step_sigmas", "noise_floor_n", "max_std_s", "mass_tolerance",
+                    "max_rms_fraction", "max_fit_s", "max_gap_s")  # fmt: skip
+        for name in positive:
+            value = getattr(self, name)
+            if not (
+                isinstance(value, (int, float))
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+                and value > 0
+            ):
+                raise AlignmentError(f"{name} must be > 0, got {value!r}")
+        if not (math.isfinite(self.skip_s) and self.skip_s >= 0):
+            raise AlignmentError(f"skip_s must be >= 0, got {self.skip_s!r}")
+        if not 0 <= self.min_force_fraction < 1:
+            raise AlignmentError(
+                f"min_force_fraction must be in [0, 1), got {self.min_force_fraction!r}"
+            )
+        if self.degree not in (2, 3, 4, 5):
+            raise AlignmentError(f"degree must be 2 to 5, got {self.degree!r}")
+        if isinstance(self.min_samples, bool) or not (
+            isinstance(self.min_samples, int) and self.min_samples >= 8
+        ):
+            raise AlignmentError(
+                f"min_samples must be a whole number >= 8, got {self.min_samples!r}"
+            )
+        if self.grid_s >= self.max_lag_s:
+            raise AlignmentError("grid_s must be smaller than max_lag_s")
+
+
+@dataclass(frozen=True)
+class LagFit:
+    """The lag of one contact's force stamps against its position stamps.
+
+    - lag_s: force stamp minus the time of the motion the sample describes
+      (> 0: the force is stamped late); NaN when nothing could be fitted;
+    - std_s: its standard error; NaN when not determined;
+    - mass_kg: the fitted mass (the nominal one when the mass is fixed);
+    - offset_n: the fitted force offset (m g, plus a foot's weight and a
+      zero error);
+    - rms_n: RMS of the residual force; n_samples: force samples fitted;
+      left_out: samples left out as outliers or a foot's ringing;
+    - ok: the fit is determined well enough to use; reason: why not.
+    """
+
+    lag_s: float
+    std_s: float
+    mass_kg: float
+    offset_n: float
+    rms_n: float
+    n_samples: int
+    ok: bool
+    reason: str = ""
+    left_out: int = 0
+
+
+def _refused(reason: str, n: int = 0, **known: float) -> LagFit:
+    values = {"lag_s": math.nan, "std_s": math.nan, "mass_kg": math.nan,
+              "offset_n": math.nan, "rms_n": math.nan, **known}  # fmt: skip
+    return LagFit(n_samples=n, ok=False, reason=reason, **values)
+
+
+@dataclass(frozen=True)
+class _Acceleration:
+    """An acceleration on a uniform time grid (NaN where it is not known)."""
+
+    t0: float
+    dt: float
+    values: np.ndarray
+    times: np.ndarray
+
+    def at(self, t: np.ndarray) -> np.ndarray:
+        """Linear interpolation at times ``t`` (NaN outside or next to a gap)."""
+        return np.interp(t, self.times, self.values, left=np.nan, right=np.nan)
+
+    def at_steps(self, t: np.ndarray, steps: np.ndarray) -> np.ndarray:
+        """``at(t - step * dt)`` for each integer step (rows) and time (columns),
+        by indexing: the shifts keep each time's place between grid points."""
+        x = (t - self.t0) / self.dt
+        m = np.floor(x).astype(np.intp)
+        frac = x - m
+        idx = m[None, :] - steps[:, None]
+        last = len(self.values) - 1
+        inside = (idx >= 0) & (idx < last)
+        idx = np.clip(idx, 0, last - 1)
+        v0 = self.values[idx]
+        out = v0 + frac[None, :] * (self.values[idx + 1] - v0)
+        out[~inside] = np.nan
+        return out
+
+    def known(self, t0: np.ndarray, t1: np.ndarray) -> np.ndarray:
+        """True where the acceleration is known over all of [t0, t1]."""
+        nan = np.concatenate(([0], np.cumsum(np.isnan(self.values))))
+        lo = np.floor((t0 - self.t0) / self.dt).astype(np.intp)
+        hi = np.ceil((t1 - self.t0) / self.dt).astype(np.intp)
+        inside = (lo >= 0) & (hi <= len(self.values) - 1)
+        lo = np.clip(lo, 0, len(self.values) - 1)
+        hi = np.clip(hi, 0, len(self.values) - 1)
+        return inside & (nan[hi + 1] - nan[lo] == 0)
+
+
+def _acceleration(
+    t: np.ndarray, y: np.ndarray, half_width_s: float, degree: int, max_gap_s: float = 1e-3
+) -> _Acceleration | None:
+    """See :func:`local_acceleration`; None when there are too few samples."""
+    n = len(t)
+    if n < degree + 3:
+        return None
+    spacing = float(t[-1] - t[0]) / (n - 1)
+    if not spacing > 0 or np.any(np.diff(t) <= 0):
+        raise AlignmentError("position stamps do not increase")
+    # A grid of about the samples' mean spacing, rounded to 10 ns.
+    spacing = round(spacing, 8)
+    h = half_width_s
+    count = math.floor((t[-1] - t[0] - 2 * h) / spacing) + 1
+    if count < 2:
+        return None
+    centre = t[0] + h + np.arange(count) * spacing
+    # The samples within +-h of each grid point (a ragged window, padded).
+    lo = np.searchsorted(t, centre - h, side="right")
+    hi = np.searchsorted(t, centre + h, side="left")
+    width = int((hi - lo).max())
+    idx = lo[:, None] + np.arange(width)[None, :]
+    inside = idx < hi[:, None]
+    idx = np.minimum(idx, n - 1)
+    u = (t[idx] - centre[:, None]) / h
+    w = np.where(inside, (1.0 - u * u) ** 2, 0.0)
+    powers = u[..., None] ** np.arange(degree + 1)  # (grid, width, degree + 1)
+    wp = powers * w[..., None]
+    ata = np.einsum("gki,gkj->gij", wp, powers)
+    aty = np.einsum("gki,gk->gi", wp, y[idx] - y[lo][:, None])
+    # Known where both halves of the window hold samples, the window's
+    # weight is at least half that of evenly spread samples, and no gap
+    # inside it is longer than max_gap_s.
+    gaps = np.diff(t) > max(2.5 * spacing, max_gap_s)
+    gap_count = np.concatenate(([0], np.cumsum(gaps)))
+    has_gap = gap_count[np.maximum(hi - 1, lo)] - gap_count[lo] > 0
+    expected = (16.0 / 15.0) * h / spacing
+    left = np.where(inside & (u < 0), w, 0.0).sum(axis=1)
+    right = np.where(inside & (u > 0), w, 0.0).sum(axis=1)
+    ok = (~has_gap) & (left >= 0.25 * expected) & (right >= 0.25 * expected)
+    acc = np.full(count, np.nan)
+    if ok.any():
+        coef = np.linalg.solve(ata[ok], aty[ok][..., None])[..., 0]
+        acc[ok] = 2.0 * coef[:, 2] / (h * h)
+    return _Acceleration(float(centre[0]), spacing, acc, centre)
+
+
+def local_acceleration(
+    t: np.ndarray, y: np.ndarray, half_width_s: float, degree: int = 2, max_gap_s: float = 1e-3
+) -> tuple[np.ndarray, np.ndarray]:
+    """Second derivative of ``y(t)`` from local polynomials.
+
+    At every point of a uniform grid of the samples' mean spacing, a
+    polynomial of ``degree`` is fitted by weighted least squares to the
+    samples within +-``half_width_s`` where they are (the AS5311's internal
+    samples are 96 or 192 us apart, and late reads leave holes), with the
+    biweight (1 - (dt / half_width_s)^2)^2. The weights fall smoothly to 0 at
+    the window's edges, so the estimate moves smoothly from one point to the
+    next (a hard-edged window jumps each time a sample enters or leaves). A
+    centred fit is unbiased for any motion of degree up to ``degree`` (and
+    ``degree`` + 1 when even) and does not shift the signal in time. A grid
+    point whose window reaches past the samples or over a gap longer than
+    2.5 mean spacings and ``max_gap_s`` (lost, late or flagged reads), or
+    holds less than a quarter of the weight evenly spread samples would
+    give on either side, gets none. Returns (times, accelerations) of the
+    grid points that got one; ``t`` must increase.
+    """
+    acc = _acceleration(
+        np.asarray(t, dtype=np.float64), np.asarray(y, dtype=np.float64), half_width_s, degree,
+        max_gap_s,
+    )  # fmt: skip
+    if acc is None:
+        return np.empty(0), np.empty(0)
+    good = np.isfinite(acc.values)
+    return acc.times[good], acc.values[good]
+
+
+def _fit_at(
+    a: np.ndarray, f: np.ndarray, mass_kg: float, fit_mass: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least squares of f against mass * a + offset for each row of ``a``
+    (G, n); returns (rss, mass, offset) per row."""
+    if fit_mass:
+        am = a.mean(axis=1)
+        df = f - f.mean()
+        da = a - am[:, None]
+        saa = np.einsum("gn,gn->g", da, da)
+        saf = da @ df
+        with np.errstate(all="ignore"):
+            mass = saf / saa
+            rss = float(df @ df) - mass * saf
+        offset = f.mean() - mass * am
+    else:
+        mass = np.full(a.shape[0], float(mass_kg))
+        offset = (f[None, :] - mass_kg * a).mean(axis=1)
+        r = f[None, :] - mass_kg * a - offset[:, None]
+        rss = np.einsum("gn,gn->g", r, r)
+    rss = np.where(np.isfinite(rss), rss, np.inf)
+    return rss, mass, offset
+
+
+@dataclass(frozen=True)
+class _Search:
+    lag: float
+    mass: float
+    offset: float
+    rss: float
+    edge: bool
+
+
+def _search(
+    tf: np.ndarray,
+    ff: np.ndarray,
+    acc: _Acceleration,
+    *,
+    mass_kg: float,
+    s: LagFitSettings,
+    around: float | None = None,
+) -> _Search | None:
+    """The lag of least residual: a grid of about ``grid_s`` steps over
+    +-max_lag_s (given ``around``, the five steps around it), a grid 10
+    times finer around its best point, a parabola through the best three."""
+
+    def rss_of(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        a = acc.at(tf[None, :] - grid[:, None])
+        return _fit_at(a, ff, mass_kg, s.fit_mass)
+
+    # The coarse grid in whole steps of the acceleration's grid (indexing,
+    # no search), about grid_s apart: over +-max_lag_s, or given ``around``
+    # the five steps around it (and all of it if the best is at their edge).
+    q = max(1, round(s.grid_s / acc.dt))
+    step = q * acc.dt
+    n_grid = math.ceil(s.max_lag_s / step)
+    steps = np.arange(-n_grid, n_grid + 1)
+    if around is not None:
+        steps = steps[np.abs(steps - round(around / step)) <= 2]
+    lags = steps * step
+    rss, _, _ = _fit_at(acc.at_steps(tf, steps * q), ff, mass_kg, s.fit_mass)
+    k = int(np.argmin(rss))
+    if not np.isfinite(rss[k]):
+        return None
+    if k == 0 or k == len(lags) - 1:
+        if around is not None:
+            return _search(tf, ff, acc, mass_kg=mass_kg, s=s)
+        return _Search(float(lags[k]), math.nan, math.nan, float(rss[k]), True)
+    start = float(lags[k])
+    fine_step = step / 10
+    fine = start + np.arange(-10, 11) * fine_step
+    rss_f, _, _ = rss_of(fine)
+    j = int(np.argmin(rss_f))
+    if not np.isfinite(rss_f[j]):
+        return None
+    lag = float(fine[j])
+    if 0 < j < len(fine) - 1:
+        r0, r1, r2 = rss_f[j - 1], rss_f[j], rss_f[j + 1]
+        curvature = r0 - 2.0 * r1 + r2
+        if curvature > 0:
+            lag += 0.5 * (r0 - r2) / curvature * fine_step
+    rss_b, mass_b, offset_b = rss_of(np.array([lag]))
+    return _Search(lag, float(mass_b[0]), float(offset_b[0]), float(rss_b[0]), False)
+
+
+def _outliers(r: np.ndarray, t: np.ndarray, t_first: float, s: LagFitSettings) -> np.ndarray:
+    """Samples the model does not describe: residuals beyond ``outlier_sigmas``
+    robust standard deviations (from the median absolute deviation, at least
+    ``noise_floor_n``), and a ringing foot at the start of the contact: the
+    samples before the first run of five good ones, when that run starts
+    within ``ring_s`` of the first contact sample."""
+    centred = r - np.median(r)
+    scale = 1.4826 * float(np.median(np.abs(centred)))
+    bad = np.abs(centred) > s.outlier_sigmas * max(scale, s.noise_floor_n)
+    if bad[0]:
+        good = (~bad).astype(np.int64)
+        runs = np.convolve(good, np.ones(_GOOD_RUN, dtype=np.int64), mode="valid")
+        settled = np.flatnonzero(runs == _GOOD_RUN)
+        if len(settled) and t[settled[0]] <= t_first + s.ring_s:
+            bad[: settled[0]] = True
+    return bad
+
+
+@functools.lru_cache(maxsize=8)
+def _acceleration_kernel(degree: int, points: int = 2001) -> tuple[np.ndarray, np.ndarray]:
+    """The smoothing that :func:`local_acceleration` applies to the true
+    acceleration, as a function of u = dt / half_width on [-1, 1].
+
+    The local polynomial's second derivative is a weighted sum of positions,
+    y''_est(t) = integral g(u) y(t + u h) du, with g of zero mean and zero
+    first moment; integrated by parts twice this is integral G(u) y''(t + u h)
+    du with G the second integral of g: a smooth bump on [-1, 1] whose area
+    is 1. Returns (u, G(u)) on a fine grid."""
+    u = np.linspace(-1.0, 1.0, points)
+    w = (1.0 - u * u) ** 2
+    powers = u[:, None] ** np.arange(degree + 1)
+    du = u[1] - u[0]
+    moments = (powers * w[:, None]).T @ powers * du
+    g = 2.0 * np.linalg.solve(moments, (powers * w[:, None]).T)[2]
+    first = np.concatenate(([0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * du)))
+    second = np.concatenate(([0.0], np.cumsum(0.5 * (first[1:] + first[:-1]) * du)))
+    return u, second
+
+
+def _smoothed_force(
+    tf: np.ndarray, ff: np.ndarray, centres: np.ndarray, half_width_s: float, degree: int
+) -> np.ndarray:
+    """The force at the samples ``centres`` (indices into tf) smoothed as the
+    position's acceleration is (:func:`_acceleration_kernel`): the weights of
+    the neighbours within +-half_width_s, normalised to a sum of 1, so that
+    the model F = m (y'' + g) holds between the two smoothed signals exactly
+    as between the raw ones (a smooth bump summed at 1 ms steps integrates a
+    smooth force to far below its noise)."""
+    u, kernel = _acceleration_kernel(degree)
+    span = (math.ceil(half_width_s / float(np.median(np.diff(tf))))) + 1
+    idx = centres[:, None] + np.arange(-span, span + 1)[None, :]
+    inside = (idx >= 0) & (idx < len(tf))
+    idx = np.clip(idx, 0, len(tf) - 1)
+    x = (tf[idx] - tf[centres][:, None]) / half_width_s
+    weight = np.interp(x, u, kernel, left=0.0, right=0.0) * inside
+    return np.einsum("ck,ck->c", weight, ff[idx]) / weight.sum(axis=1)
+
+
+def _force_steps(t: np.ndarray, f: np.ndarray, sigmas: float, noise_floor: float) -> np.ndarray:
+    """Times of steps in a sampled force (a damper's cable going slack at
+    mid-stance, friction reversing, a knee that sticks): where the third
+    difference stands out of its robust spread (at least that of white
+    noise of ``noise_floor``, sqrt(20) times it) by ``sigmas``. A step
+    between two samples gives third differences of about -2 and +1 times
+    the step, a smooth force (and its noise) far less; between 1 kHz
+    samples a step cannot be smoothed like the position's acceleration is,
+    so its neighbourhood is left out of the fit."""
+    if len(f) < 8:
+        return np.empty(0)
+    d3 = np.diff(f, 3)
+    scale = 1.4826 * float(np.median(np.abs(d3 - np.median(d3))))
+    big = np.flatnonzero(np.abs(d3) > sigmas * max(scale, math.sqrt(20.0) * noise_floor))
+    # d3[i] spans samples i .. i+3: the step lies between i+1 and i+2
+    return 0.5 * (t[big + 1] + t[big + 2])
+
+
+#: good samples in a row that end a foot's ringing (see _outliers)
+_GOOD_RUN = 5
+
+
+def estimate_force_lag(
+    t_enc: np.ndarray,
+    y_enc: np.ndarray,
+    t_force: np.ndarray,
+    f_force: np.ndarray,
+    *,
+    t_first: float,
+    t_last: float,
+    mass_kg: float,
+    settings: LagFitSettings | None = None,
+) -> LagFit:
+    """The lag of the force stamps against the position stamps over one contact.
+
+    ``t_enc, y_enc``: good position samples at the times they were sampled
+    (covering the contact and ``max_lag_s + half_width_s`` more on each
+    side); ``t_force, f_force``: good force samples; ``t_first`` and
+    ``t_last``: the first and last force sample of the contact (force
+    stamps); ``mass_kg``: the nominal mass (fixed, or the check of the
+    fitted one). See the module doc.
+    """
+    s = settings or LagFitSettings()
+    try:
+        return _estimate(
+            np.asarray(t_enc, dtype=np.float64),
+            np.asarray(y_enc, dtype=np.float64),
+            np.asarray(t_force, dtype=np.float64),
+            np.asarray(f_force, dtype=np.float64),
+            t_first=t_first,
+            t_last=t_last,
+            mass_kg=mass_kg,
+            s=s,
+        )
+    except _Refused as refusal:
+        return _refused(refusal.reason, refusal.n, **refusal.known)
+
+
+def _estimate(
+    te: np.ndarray,
+    ye: np.ndarray,
+    tf: np.ndarray,
+    ff: np.ndarray,
+    *,
+    t_first: float,
+    t_last: float,
+    mass_kg: float,
+    s: LagFitSettings,
+) -> LagFit:
+    """:func:`estimate_force_lag`'s work; a refusal is raised as _Refused."""
+    inside = (tf >= t_first) & (tf <= t_last)
+    if not inside.any():
+        raise _Refused("no force sample in the contact")
+    peak = float(ff[inside].max())
+    t_end = min(t_last - s.half_width_s - 1e-3, t_first + s.max_fit_s)
+    sel = (
+        inside
+        & (tf >= t_first + s.half_width_s + s.skip_s)
+        & (tf <= t_end)
+        & (ff >= s.min_force_fraction * peak)
+    )
+    for t_step in _force_steps(tf[inside], ff[inside], s.step_sigmas, s.noise_floor_n):
+        sel &= np.abs(tf - t_step) > s.half_width_s + 1e-3
+    reach = s.max_lag_s + 1.5 * s.half_width_s + 1e-3
+    near = (te >= t_first - reach) & (te <= t_end + reach)
+    tfit, ffit = tf[sel], ff[sel]
+    if s.match_force and len(tfit):
+        ffit = _smoothed_force(tf, ff, np.flatnonzero(sel), s.half_width_s, s.degree)
+    acc = _acceleration(te[near], ye[near], s.half_width_s, s.degree, s.max_gap_s)
+    if acc is None:
+        raise _Refused("too few position samples in the contact", len(tfit))
+    # Only force samples whose acceleration is known at every lag searched
+    # (a gap in the position leaves out the force samples that would need it).
+    covered = acc.known(tfit - s.max_lag_s, tfit + s.max_lag_s)
+    tfit, ffit = tfit[covered], ffit[covered]
+    left_out = 0
+    best: _Search | None = None
+    for _ in range(4):
+        if len(tfit) < s.min_samples:
+            raise _Refused(
+                f"too few force samples to fit ({len(tfit)}, need {s.min_samples})", len(tfit)
+            )
+        around = None if best is None else best.lag
+        best = _search(tfit, ffit, acc, mass_kg=mass_kg, s=s, around=around)
+        if best is None:
+            raise _Refused("the force could not be fitted", len(tfit))
+        if best.edge:
+            break
+        r = ffit - best.mass * acc.at(tfit - best.lag) - best.offset
+        bad = _outliers(r, tfit, t_first, s)
+        if not bad.any():
+            break
+        left_out += int(bad.sum())
+        tfit, ffit = tfit[~bad], ffit[~bad]
+    assert best is not None
+    n = len(tfit)
+    if best.edge:
+        raise _Refused(
+            f"the best lag lies on the edge of the search range (+-{s.max_lag_s * 1e3:g} ms)",
+            n,
+            lag_s=best.lag,
+        )
+    lag, mass, offset = best.lag, best.mass, best.offset
+    a_at = acc.at(tfit - lag)
+    r = ffit - mass * a_at - offset
+    rms = math.sqrt(float(r @ r) / n)
+    # Standard error from the Jacobian in (lag, offset[, mass]).
+    slope = (acc.at(tfit - lag + 0.5 * acc.dt) - acc.at(tfit - lag - 0.5 * acc.dt)) / acc.dt
+    cols = [-mass * slope, np.ones(n)] + ([a_at] if s.fit_mass else [])
+    std = _lag_std(np.column_stack(cols), r)
+    fit = {"lag_s": lag, "std_s": std, "mass_kg": mass, "offset_n": offset, "rms_n": rms}
+    _judge(fit, n, mass_kg, float(np.std(ffit)), s)
+    return LagFit(n_samples=n, ok=True, left_out=left_out, **fit)
+
+
+def _judge(fit: dict[str, float], n: int, mass_kg: float, spread: float, s: LagFitSettings) -> None:
+    """Refuse (raise _Refused) a fit that is not determined well enough."""
+    std, mass, rms = fit["std_s"], fit["mass_kg"], fit["rms_n"]
+    if not (math.isfinite(std) and std <= s.max_std_s):
+        raise _Refused(
+            f"lag poorly determined (standard error {std * 1e6:.0f} us, limit"
+            f" {s.max_std_s * 1e6:.0f} us)",
+            n,
+            **fit,
+        )
+    if abs(mass - mass_kg) > s.mass_tolerance * mass_kg:
+        raise _Refused(
+            f"the force does not follow m (y'' + g): fitted mass {mass:.3f} kg against"
+            f" {mass_kg:.3f} kg",
+            n,
+            **fit,
+        )
+    if rms > s.max_rms_fraction * spread:
+        raise _Refused(
+            f"the force does not follow m (y'' + g): residual {rms:.2f} N RMS against"
+            f" {spread:.2f} N of force variation",
+            n,
+            **fit,
+        )
+
+
+class _Refused(Exception):  # noqa: N818 - an outcome, not an error
+    def __init__(self, reason: str, n: int = 0, **known: float) -> None:
+        super().__init__(reason)
+        self.reason, self.n, self.known = reason, n, known
+
+
+def _lag_std(jac: np.ndarray, r: np.ndarray) -> float:
+    """Standard error of the first parameter of a least-squares fit with
+    Jacobian ``jac`` (n x p) and residuals ``r``: the covariance
+    sigma^2 (J^T J)^-1, widened by the residuals' correlation (neighbouring
+    force samples share position samples and, smoothed alike, force
+    samples; what the model misses is smooth): the variance times
+    1 + 2 sum of the residuals' autocorrelation at lags 1, 2, ..., summed
+    while it stays positive. On simulated drops (README.md) the errors of
+    the lag are then 1.0 to 1.1 standard errors RMS for the undamped and
+    lightly damped legs, 1.4 to 2 for the hydraulic dampers, whose force
+    varies least."""
+    n, p = jac.shape
+    if n <= p:
+        return math.inf
+    try:
+        var = float(r @ r) / (n - p) * float(np.linalg.inv(jac.T @ jac)[0, 0])
+    except np.linalg.LinAlgError:
+        return math.inf
+    rr = r - r.mean()
+    denom = float(rr @ rr)
+    inflation = 1.0
+    if denom > 0:
+        for lag in range(1, n // 2):
+            rho = float(rr[:-lag] @ rr[lag:]) / denom
+            if rho <= 0:
+                break
+            inflation += 2.0 * rho
+    return math.sqrt(var * inflation) if var >= 0 else math.inf
+
+
+class LagTracker:
+    """A robust running estimate of the lag: the median of the last
+    ``history`` accepted per-contact lags (see the module doc)."""
+
+    def __init__(self, history: int = 1) -> None:
+        if isinstance(history, bool) or not (isinstance(history, int) and history >= 1):
+            raise AlignmentError(f"history must be a whole number >= 1, got {history!r}")
+        self.history = history
+        self._lags: deque[float] = deque(maxlen=history)
+        self.accepted = 0
+        self.refused = 0
+
+    def add(self, fit: LagFit) -> None:
+        if fit.ok:
+            self._lags.append(fit.lag_s)
+            self.accepted += 1
+        else:
+            self.refused += 1
+
+    @property
+    def value(self) -> float | None:
+        """The running lag, None before any contact gave one."""
+        return float(np.median(self._lags)) if self._lags else None
+
+    @property
+    def count(self) -> int:
+        return len(self._lags)
+
+    def resized(self, history: int) -> LagTracker:
+        """A tracker of another length holding the latest of these lags."""
+        other = LagTracker(history)
+        other._lags.extend(self._lags)
+        other.accepted, other.refused = self.accepted, self.refused
+        return other

@@ -1,0 +1,256 @@
+"""The lag of the force stamps against the position, from the data (legdrop_analysis.alignment).
+
+The truth here is always a lag put in by the test: the force stamps of a
+drop whose two streams agree are moved by a known amount, and the fit must
+find that amount; the energies analysed with the lag taken out must be those
+of the drop without it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from analytic_drops import Leg, Sensors, drop_sequence, feed, sample, slow_press_sequence
+
+from legdrop_analysis.alignment import (
+    AlignmentError,
+    LagTracker,
+    estimate_force_lag,
+    local_acceleration,
+)
+from legdrop_analysis.analysis_node import settings_from_parameters
+from legdrop_analysis.segmentation import AnalysisSettings, DropAnalyser, SettingsError
+from legdrop_daq.contract import STAMP, VALUE
+from legdrop_sim.campaign import simulate_campaign
+
+G = 9.81
+STAMP0 = 1.7e9
+DAMPED = Leg(k=2000.0, d=8.0, f0=1.5)
+
+
+def _lagged(table: np.ndarray, lag_s: float) -> np.ndarray:
+    out = table.copy()
+    out[:, STAMP] += lag_s
+    return out
+
+
+def _first_contacts(results):
+    return [r for r in results if r.bounce == 0 and r.loop is not None]
+
+
+# -- the acceleration from positions ----------------------------------------
+
+
+def test_free_fall_acceleration_is_exact_over_irregular_reads_and_holes():
+    # A local quadratic reproduces a quadratic motion whatever the sample
+    # times: reads at 8 kHz with jitter, holes of up to 2.5 ms (late reads).
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 0.2, 1 / 8000) + rng.uniform(0, 60e-6, 1600)
+    for start in (0.03, 0.08, 0.13):
+        t = t[(t < start) | (t > start + 0.0025)]
+    y = 0.4 + 0.3 * t - 0.5 * G * t * t
+    times, acc = local_acceleration(t, y, 4e-3, max_gap_s=3e-3)
+    assert len(times) > 1000
+    np.testing.assert_allclose(acc, -G, atol=1e-6)
+
+
+def test_no_acceleration_where_the_window_spans_a_long_hole():
+    t = np.arange(0.0, 0.1, 1 / 8000)
+    t = t[(t < 0.05) | (t > 0.055)]  # 5 ms without reads
+    y = -0.5 * G * t * t
+    h = 4e-3
+    times, acc = local_acceleration(t, y, h, max_gap_s=1e-3)
+    before, after = t[t < 0.05][-1], t[t > 0.055][0]
+    # none from a window that holds reads on both sides of the hole ...
+    assert not np.any((times > after - h) & (times < before + h))
+    # ... while the windows that end at it still give one (all exact here)
+    assert np.any((times > before - h) & (times < after - h))
+    assert np.any(times > 0.06) and np.any(times < 0.045)
+    np.testing.assert_allclose(acc, -G, atol=1e-6)
+
+
+def test_positions_must_increase():
+    with pytest.raises(AlignmentError, match="increase"):
+        local_acceleration(np.array([0.0, 1e-4, 1e-4, 2e-4, 3e-4, 4e-4]), np.zeros(6), 4e-3)
+
+
+# -- the lag of a contact ------------------------------------------------------
+
+
+@pytest.mark.parametrize("lag_s", [-400e-6, 0.0, 250e-6, 700e-6])
+def test_the_lag_put_on_analytic_drops_is_found(lag_s):
+    # Point mass on a damped linear leg: F = m (y'' + g) holds exactly.
+    seq = drop_sequence(DAMPED, drops=3, bounces=0)
+    encoder, force = sample(seq, Sensors(), np.random.default_rng(5))
+    force = _lagged(force, lag_s)
+    te, ye = encoder[:, STAMP] - STAMP0, encoder[:, VALUE]
+    tf, ff = force[:, STAMP] - STAMP0, force[:, VALUE]
+    # the reads return the AS5311's internal samples: put them at those times
+    internal = Sensors().encoder_internal_phase_s
+    period = 1 / Sensors().encoder_internal_rate_hz
+    te = internal + np.floor((te - internal) / period) * period
+    keep = np.concatenate(([True], np.diff(te) > 0))
+    te, ye = te[keep], ye[keep]
+    errors = []
+    for truth in seq.truths:
+        inside = (tf > truth.t_td + lag_s) & (tf < truth.t_lo + lag_s)
+        fit = estimate_force_lag(
+            te, ye, tf, ff, t_first=tf[inside][0], t_last=tf[inside][-1], mass_kg=DAMPED.m
+        )
+        assert fit.ok, fit.reason
+        assert fit.mass_kg == pytest.approx(DAMPED.m, rel=0.02)
+        errors.append(fit.lag_s - lag_s)
+        # the standard error the fit states covers its error
+        assert abs(fit.lag_s - lag_s) < 4 * fit.std_s + 5e-6
+    # a 1 kHz force resolves its lag to a few microseconds on a clean drop
+    assert np.max(np.abs(errors)) < 20e-6, errors
+
+
+def test_a_slow_press_is_refused():
+    seq = slow_press_sequence(DAMPED, presses=1)
+    encoder, force = sample(seq, Sensors(), np.random.default_rng(2))
+    truth = seq.truths[0]
+    tf = force[:, STAMP] - STAMP0
+    te = encoder[:, STAMP] - STAMP0
+    inside = tf > truth.t_td
+    fit = estimate_force_lag(
+        te, encoder[:, VALUE], tf, force[:, VALUE],
+        t_first=tf[inside][0], t_last=tf[inside][0] + 1.0, mass_kg=DAMPED.m,
+    )  # fmt: skip
+    assert not fit.ok
+    assert fit.reason
+
+
+def test_the_tracker_takes_the_median_of_its_history():
+    tracker = LagTracker(3)
+    assert tracker.value is None
+    empty = np.zeros(0)
+    refused = estimate_force_lag(empty, empty, empty, empty, t_first=0, t_last=0, mass_kg=0.4)
+    tracker.add(refused)  # no force sample
+    assert tracker.value is None and tracker.refused == 1
+    for lag in (100e-6, 900e-6, 200e-6, 300e-6):
+        tracker.add(_accepted(lag))
+    assert tracker.value == pytest.approx(300e-6)  # median of 900, 200, 300
+    with pytest.raises(AlignmentError):
+        LagTracker(0)
+
+
+def _accepted(lag: float):
+    from legdrop_analysis.alignment import LagFit
+
+    return LagFit(lag, 1e-5, 0.4, 4.0, 0.05, 50, True)
+
+
+# -- in the analysis -------------------------------------------------------------
+
+
+def _campaign(setup: str, mode: str = "free", trials: int = 4, seed: int = 11):
+    run = simulate_campaign(
+        setup, mode, trials=trials, height_m=0.14 if mode == "free" else None, seed=seed
+    )
+    return run, run.encoder_table(STAMP0), run.force_table(STAMP0)
+
+
+def _analysed(encoder, force, **settings):
+    return _first_contacts(feed(DropAnalyser(AnalysisSettings(**settings)), encoder, force))
+
+
+@pytest.mark.parametrize("setup", ["spring_only", "hydraulic_1214H"])
+def test_fit_takes_out_a_lag_of_the_force_stamps(setup):
+    run, encoder, force = _campaign(setup)
+    lag = 400e-6
+    reference = _analysed(encoder, force, setup=setup)  # no lag, no alignment
+    lagged = _analysed(encoder, _lagged(force, lag), setup=setup)
+    aligned = _analysed(encoder, _lagged(force, lag), setup=setup, force_alignment="fit")
+    assert len(reference) == len(lagged) == len(aligned) == len(run.drops)
+    e_ref = np.array([r.figures["e_effective_j"] for r in reference])
+    e_lagged = np.array([r.figures["e_effective_j"] for r in lagged])
+    e_aligned = np.array([r.figures["e_effective_j"] for r in aligned])
+    applied = np.array([r.figures["force_lag_s"] for r in aligned])
+    # 0.4 ms of lag moves a loop by several percent (spring_only by tens) ...
+    assert np.all(np.abs(e_lagged / e_ref - 1) > 0.04)
+    # ... the fit finds it to tens of microseconds, and the energies come back
+    np.testing.assert_allclose(applied, lag, atol=80e-6)
+    own = np.array([r.figures["force_lag_fit_s"] for r in aligned])
+    np.testing.assert_allclose(own, lag, atol=100e-6)
+    np.testing.assert_allclose(e_aligned, e_ref, rtol=0.03)
+    assert abs(np.mean(e_aligned / e_ref - 1)) < 0.01
+    assert all(r.figures["force_lag_from"].startswith("median of") for r in aligned)
+
+
+def test_fixed_moves_every_force_stamp_by_the_lag_given():
+    _, encoder, force = _campaign("hydraulic_1214H", trials=2)
+    lag = -250e-6
+    reference = _analysed(encoder, force, setup="hydraulic_1214H")
+    fixed = _analysed(
+        encoder, _lagged(force, lag), setup="hydraulic_1214H",
+        force_alignment="fixed", force_lag_s=lag,
+    )  # fmt: skip
+    assert len(fixed) == len(reference) == 2
+    for a, b in zip(fixed, reference, strict=True):
+        assert a.figures["force_lag_s"] == lag and a.figures["force_lag_from"] == "fixed"
+        # (the stamps near 1.7e9 s carry 0.24 us steps: the shift and back rounds)
+        assert a.figures["e_effective_j"] == pytest.approx(b.figures["e_effective_j"], rel=1e-4)
+        assert a.figures["t_touch_down_s"] == pytest.approx(b.figures["t_touch_down_s"], abs=1e-6)
+
+
+def test_slow_drops_take_the_lag_of_the_free_drops_before_them():
+    _, enc_free, frc_free = _campaign("hydraulic_1214H", trials=2)
+    _, enc_slow, frc_slow = _campaign("hydraulic_1214H", "slow", trials=1, seed=12)
+    shift = enc_free[-1, STAMP] - enc_slow[0, STAMP] + 1.0
+    enc_slow = enc_slow.copy()
+    frc_slow = frc_slow.copy()
+    enc_slow[:, STAMP] += shift
+    frc_slow[:, STAMP] += shift
+    enc_slow[:, 0] += enc_free[-1, 0] + 1
+    frc_slow[:, 0] += frc_free[-1, 0] + 1
+    lag = 300e-6
+    analyser = DropAnalyser(AnalysisSettings(setup="hydraulic_1214H", force_alignment="fit"))
+    results = feed(
+        analyser,
+        np.concatenate((enc_free, enc_slow)),
+        _lagged(np.concatenate((frc_free, frc_slow)), lag),
+    )
+    contacts = [r for r in results if r.loop is not None]
+    modes = [r.figures["mode"] for r in _first_contacts(results)]
+    assert modes == ["free", "free", "slow"]
+    slow, before = contacts[-1], contacts[-2]  # the press, the free drops' last bounce
+    assert slow.figures["force_lag_fit_refused"]  # a press has no lag to fit
+    # the running median of the free contacts' fits, unchanged by the press
+    assert slow.figures["force_lag_s"] == before.figures["force_lag_s"]
+    assert slow.figures["force_lag_s"] == pytest.approx(lag, abs=60e-6)
+
+
+def test_live_batches_and_a_whole_recording_give_the_same_lag_and_energies():
+    _, encoder, force = _campaign("diaphragm", trials=2)
+    force = _lagged(force, 350e-6)
+    results = []
+    for period in (0.01, 0.037):
+        analyser = DropAnalyser(AnalysisSettings(setup="diaphragm", force_alignment="fit"))
+        results.append(_first_contacts(feed(analyser, encoder, force, period_s=period)))
+    for a, b in zip(*results, strict=True):
+        assert a.figures["force_lag_s"] == b.figures["force_lag_s"]
+        assert a.figures["e_effective_j"] == pytest.approx(b.figures["e_effective_j"], abs=1e-9)
+
+
+def test_bad_alignment_settings_are_named():
+    with pytest.raises(SettingsError, match="force_alignment"):
+        AnalysisSettings(force_alignment="auto")
+    with pytest.raises(SettingsError, match="force_lag_s"):
+        AnalysisSettings(force_lag_s=0.5)
+    with pytest.raises(SettingsError, match="force_lag_history"):
+        AnalysisSettings(force_lag_history=0)
+
+
+def test_the_node_parameters_reach_the_settings():
+    from legdrop_analysis.analysis_node import _PARAMETERS
+
+    values = {name: default for name, (default, _, _) in _PARAMETERS.items()}
+    values.update(force_alignment="fixed", force_lag_s=-3e-4, force_lag_history=7)
+    settings = settings_from_parameters(values)
+    assert settings.force_alignment == "fixed"
+    assert settings.force_lag_s == -3e-4
+    assert settings.force_lag_history == 7
+    values["force_alignment"] = "sometimes"
+    with pytest.raises(SettingsError, match="force_alignment"):
+        settings_from_parameters(values)
