@@ -85,6 +85,7 @@ def settings_from(args: argparse.Namespace) -> AnalysisSettings:
         "setup": args.setup,
         "orifice": args.orifice,
         "mode": args.mode,
+        "damper_setups": tuple(args.damper_setup or ()),
     }
     if args.mass_kg is not None:
         values["mass_kg"] = args.mass_kg

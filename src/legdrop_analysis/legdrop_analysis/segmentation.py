@@ -100,6 +100,11 @@ class AnalysisSettings:
     #: exceeds the hip's acceleration step times the mass by this many body
     #: weights; touch-down is then taken from the force (see _analyse).
     impact_margin_bw: float = 0.5
+    #: Setups that are a damper dropped alone (legdrop-analyze --damper-setup):
+    #: no unsprung foot, the whole body is the damper's, so a force above the
+    #: hip's acceleration step at touch-down is the damper's own step, never a
+    #: foot's impact pulse (see _analyse).
+    damper_setups: tuple[str, ...] = ()
     lo_check_s: float = 0.010
     lo_tolerance_s: float = 0.003
     rest_s: float = 0.5
@@ -155,6 +160,11 @@ class AnalysisSettings:
         rate = self.encoder_internal_rate_hz
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate >= 0):
             raise SettingsError(f"encoder_internal_rate_hz must be >= 0, got {rate!r}")
+        if isinstance(self.damper_setups, str) or not all(
+            isinstance(name, str) for name in self.damper_setups
+        ):
+            raise SettingsError(f"damper_setups must be setup names, got {self.damper_setups!r}")
+        object.__setattr__(self, "damper_setups", tuple(self.damper_setups))
         if not 0 < self.release_fraction <= 1:
             raise SettingsError(
                 f"release_fraction must be in (0, 1], got {self.release_fraction!r}"
@@ -557,6 +567,14 @@ class DropAnalyser:
             # impact on its pad, which the hip feels only later and gently,
             # through the knee; the pad's force rises from zero.
             f_hip = mass * max(onset.accel_step, 0.0) + s.impact_margin_bw * weight
+            setup = s.setup or (condition.setup if condition is not None else "")
+            if setup in s.damper_setups:
+                # A damper dropped alone has no foot: its force steps at
+                # touch-down, and the onset fit's acceleration step (over
+                # td_contact_s, longer than the damper's settling) falls short
+                # of it; taking it for an impact pulse would start the loop at
+                # the last flight sample with a ramp of invented force.
+                f_hip = math.inf
             if t_rise is not None and (
                 float(np.interp(t_td, [t_rise, tf[first][0]], [0.0, ff[first][0]])) > f_hip
             ):
