@@ -57,6 +57,7 @@ class AnalysedDrop:
             out["damper_r_squared"] = self.damper.r_squared
             out["damper_time_to_peak_s"] = self.damper.time_to_peak_s
             out["damper_e_dissipated_j"] = self.damper.e_dissipated_j
+            out["damper_e_balance_j"] = self.damper.e_balance_j
         return out
 
 
@@ -382,7 +383,11 @@ def _drop(bag: str, ns: str, result: DropResult, dampers: set[str]) -> AnalysedD
     fit = None
     if result.loop is not None and result.figures.get("setup") in dampers:
         try:
-            fit = fit_damper(result.loop)
+            fit = fit_damper(
+                result.loop,
+                mass_kg=result.figures.get("mass_kg"),
+                touch_down_speed_mps=result.figures.get("touch_down_speed_mps"),
+            )
         except DamperFitError as exc:
             result.warnings.append(f"no damper fit: {exc}")
     return AnalysedDrop(bag, ns, result, fit)

@@ -54,6 +54,9 @@ class WorkLoop:
     Arrays on the merged time base: ``t`` (stamps), ``compression_m``,
     ``force_n``. ``lifted_off`` False means the loop ends at ``t[-1]``
     without lift-off (then e_effective_j and e_return_j are None).
+    ``raw_t_position``, ``raw_compression_m`` and ``raw_t_force``,
+    ``raw_force_n``: the good samples inside the contact before any filter,
+    each at its own time (the damper fit takes speeds from them).
     """
 
     t: np.ndarray
@@ -72,6 +75,10 @@ class WorkLoop:
     t_peak_force: float
     impulse_ns: float
     force_touch_down_n: float
+    raw_t_position: np.ndarray | None = None
+    raw_compression_m: np.ndarray | None = None
+    raw_t_force: np.ndarray | None = None
+    raw_force_n: np.ndarray | None = None
 
     def table(self) -> np.ndarray:
         """The M x 2 table of legdrop/work_loop: compression_m, force_n."""
@@ -198,4 +205,8 @@ def compute_work_loop(
         t_peak_force=float(t[k_pk]),
         impulse_ns=impulse,
         force_touch_down_n=f_td,
+        raw_t_position=te,
+        raw_compression_m=y_touch_down - ye,
+        raw_t_force=tf,
+        raw_force_n=ff,
     )
