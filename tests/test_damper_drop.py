@@ -74,20 +74,26 @@ def analyse(run, internal_rate_hz):
     return first, fits
 
 
-def loop_tolerance(truth) -> float:
-    """Relative error the work loop's area may carry on a damper drop: its
-    1 kHz force is linear between samples, and on the settling exp(-t / tau)
-    (tau = m / rate) a chord over h = 1 ms lies above the curve by h^2 / (12
-    tau^2) of it on average; the first interval, touch-down to the first
-    sample, holds a step extrapolated back along a line through three
-    samples, off by up to the curvature over 2 ms: (2 ms)^2 / (2 tau^2) of
-    the force over at most one millisecond's compression (a share
-    m v_TD * 1 ms / E of the energy, bounded by v_TD * 1 ms * F_peak)."""
+def loop_tolerance(truth, h: float = 1e-3) -> float:
+    """Relative error the work loop's area may carry on a damper drop, from an
+    exponential settling F = F0 exp(-t / tau), v = v0 exp(-t / tau) (tau =
+    m / rate) sampled every h: between samples the loop's force is linear,
+    a chord that lies above the curve by h^2 / (12 tau^2) of it on average;
+    from touch-down to the first sample (delta after it) the force is a line
+    from the value at touch-down of the least-squares line through the
+    first three samples; its excess over the curve, weighted by the speed,
+    is taken at its worst over delta in (0, h]."""
     tau = truth.mass_kg / truth.apparent_rate_nspm
-    h = 1e-3
-    chords = h**2 / (12 * tau**2)
-    first = (2 * h) ** 2 / (2 * tau**2) * truth.peak_force_n * truth.touch_down_speed_mps * h
-    return chords + first / truth.e_dissipated_j
+    f0, v0 = truth.peak_force_n, truth.touch_down_speed_mps
+    worst = 0.0
+    for delta in np.linspace(h / 50, h, 50):
+        ts = delta + h * np.arange(3)
+        fs = f0 * np.exp(-ts / tau)
+        f_td = np.polyfit(ts, fs, 1)[1]
+        t = np.linspace(0.0, delta, 201)
+        excess = (f_td + (fs[0] - f_td) * t / delta - f0 * np.exp(-t / tau)) * v0 * np.exp(-t / tau)
+        worst = max(worst, abs(float(np.sum(0.5 * (excess[1:] + excess[:-1]) * np.diff(t)))))
+    return h**2 / (12 * tau**2) + worst / truth.e_dissipated_j
 
 
 def rate_sigma(run, truth) -> float:
@@ -161,11 +167,11 @@ def test_ideal_sensors_give_the_linear_rate_and_the_energy_within_one_percent(ca
         # (c (1 + c^2 / (m k_s)), 0.28 % above c here)
         assert fit.rate_nspm == pytest.approx(truth.apparent_rate_nspm, rel=0.001)
         assert fit.offset_n == pytest.approx(truth.coulomb_n, abs=0.05)
-        # the body's books give the dissipated energy (what stays in the
-        # springs at rest is below a microjoule)
+        # the body's books give the dissipated energy (the end stop's spring
+        # holds (m g)^2 / (2 k_b), 22 uJ, at rest: 0.01 %)
         assert fit.e_balance_j == pytest.approx(truth.e_dissipated_j, rel=0.01)
         assert fit.e_balance_j == pytest.approx(truth.e_dissipated_j, rel=0.002)
-        # the loop's area, within what its 1 kHz force explains (about 1.8 %)
+        # the loop's area, within what its 1 kHz force explains
         assert fit.e_dissipated_j == pytest.approx(truth.e_dissipated_j, rel=loop_tolerance(truth))
         # the peak comes within one force period (1 ms) of touch-down
         assert truth.time_to_peak_s < 1e-3

@@ -325,7 +325,7 @@ class DamperDrop:
             t_peak_force_s=t_pk,
             time_to_peak_s=t_pk - t_td,
             peak_force_n=f_pk,
-            t_settled_s=t_set,
+            t_settled_s=float(t_set),
             rate_nspm=float(rate),
             apparent_rate_nspm=apparent,
             coulomb_n=b.coulomb_n,
