@@ -390,6 +390,14 @@ def _drop(bag: str, ns: str, result: DropResult, dampers: set[str]) -> AnalysedD
             )
         except DamperFitError as exc:
             result.warnings.append(f"no damper fit: {exc}")
+        flagged = result.figures.get("force_flagged") or 0
+        if fit is not None and flagged:
+            # a force beyond the ADC's rails is flagged and left out: the
+            # fit then starts below the true peak, on slower speeds
+            result.warnings.append(
+                f"damper fit without {flagged} flagged force sample(s) of the contact"
+                " (saturated? the rate and the peak miss them)"
+            )
     return AnalysedDrop(bag, ns, result, fit)
 
 
