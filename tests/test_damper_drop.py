@@ -22,6 +22,7 @@ import pytest
 from analytic_drops import feed
 
 from legdrop_analysis.damper import fit_damper
+from legdrop_analysis.offline import analyze_bags
 from legdrop_analysis.segmentation import AnalysisSettings, DropAnalyser
 from legdrop_sim.bag import write_bag
 from legdrop_sim.config import config_from_parameters
@@ -223,3 +224,29 @@ def test_legdrop_analyze_reports_the_rate_of_a_simulated_damper_bag(campaign, tm
         assert d["damper_rate_nspm"] == pytest.approx(truth.apparent_rate_nspm, rel=tolerance)
         assert d["damper_e_balance_j"] == pytest.approx(truth.e_dissipated_j, rel=0.01)
         assert d["damper_time_to_peak_s"] <= truth.time_to_peak_s + 1e-3
+
+
+def test_the_fit_follows_the_compliance_as_the_analysis_predicts():
+    # a load cell of 1e6 N/m: the body's speed sees c (1 + c^2 / (m k_s)),
+    # 2.9 % above c; the fit must find that, not c
+    body = DamperBody(contact_stiffness_npm=1e6)
+    run = resampled(simulate_damper_campaign(body, trials=2, height_m=0.05, seed=5), IDEAL)
+    _, fits = analyse(run, internal_rate_hz=0.0)
+    for truth, fit in zip(run.drops, fits, strict=True):
+        assert truth.apparent_rate_nspm / truth.rate_nspm - 1 > 0.025
+        assert fit.rate_nspm == pytest.approx(truth.apparent_rate_nspm, rel=0.005)
+
+
+def test_a_drop_that_saturates_the_force_channel_is_reported(tmp_path):
+    # from 15 cm the peak, about c v_TD = 91 * 1.72 = 156 N, is beyond the
+    # default channel's 95 N rail: the fit runs without it and says so
+    run = simulate_damper_campaign(BODY, trials=1, height_m=0.15, seed=2)
+    assert run.drops[0].peak_force_n > run.config.force.amplifier.to_newtons(1024)
+    write_bag(run, tmp_path / "hard", t0=STAMP0)
+    report = analyze_bags(
+        [tmp_path / "hard"], AnalysisSettings(damper_setups=(DAMPER_SETUP,)),
+        damper_setups=[DAMPER_SETUP],
+    )  # fmt: skip
+    (drop,) = [d for d in report.drops if d.result.bounce == 0]
+    assert drop.damper is not None
+    assert any("flagged force sample" in w for w in drop.result.warnings)
