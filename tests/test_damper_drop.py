@@ -250,3 +250,30 @@ def test_a_drop_that_saturates_the_force_channel_is_reported(tmp_path):
     (drop,) = [d for d in report.drops if d.result.bounce == 0]
     assert drop.damper is not None
     assert any("flagged force sample" in w for w in drop.result.warnings)
+
+
+def test_legdrop_sim_writes_a_damper_bag_that_legdrop_analyze_fits(tmp_path):
+    bag, truth_file = tmp_path / "alone", tmp_path / "truth.json"
+    sim = [BIN / "legdrop-sim", "bag", bag, "--setup", DAMPER_SETUP, "--mode", "free"]
+    done = subprocess.run(
+        [*sim, "--trials", "1", "--seed", "4", "--truth", truth_file, "--start", str(STAMP0)],
+        capture_output=True, text=True, env=dict(os.environ), timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    (truth,) = json.loads(truth_file.read_text())
+    assert truth["setup"] == DAMPER_SETUP and truth["rate_nspm"] == BODY.law.linear_nspm
+    assert truth["height_m"] == pytest.approx(0.05, abs=0.005)  # the damper's default height
+    done = subprocess.run(
+        [BIN / "legdrop-analyze", bag, "--json", "--damper-setup", DAMPER_SETUP],
+        capture_output=True, text=True, env=dict(os.environ), timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    (drop,) = [d for d in json.loads(done.stdout)["drops"] if d["bounce"] == 0]
+    # 1 %: above four times the 0.21 % the default sensors' noise explains (above)
+    assert drop["damper_rate_nspm"] == pytest.approx(truth["apparent_rate_nspm"], rel=0.01)
+    assert drop["damper_e_balance_j"] == pytest.approx(truth["e_dissipated_j"], rel=0.01)
+    slow = subprocess.run(
+        [*sim, "--trials", "1", "--mode", "slow"],
+        capture_output=True, text=True, env=dict(os.environ), timeout=60, check=False,
+    )  # fmt: skip
+    assert slow.returncode == 2 and "free drops" in slow.stderr

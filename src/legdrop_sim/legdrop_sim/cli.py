@@ -78,12 +78,18 @@ def _parser() -> _Parser:
 
     bag = sub.add_parser("bag", help="write a rosbag2 bag of simulated drops")
     bag.add_argument("out_dir", help="folder of the new bag (must not exist)")
-    bag.add_argument("--setup", required=True, help="named setup, e.g. spring_only")
+    bag.add_argument(
+        "--setup",
+        required=True,
+        help="named setup, e.g. spring_only; damper_only: the damper alone (free drops)",
+    )
     bag.add_argument("--mode", choices=("free", "slow"), required=True)
     bag.add_argument("--trials", type=_whole, required=True)
     bag.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
-    bag.add_argument("--height", type=_number, default=0.14, help="foot clearance (m), free drops")
-    bag.add_argument("--mass", type=_number, help="drop mass (kg)")
+    bag.add_argument(
+        "--height", type=_number, help="foot clearance (m), free drops; 0.14 (damper_only: 0.05)"
+    )
+    bag.add_argument("--mass", type=_number, help="drop mass (kg); damper_only: 0.3")
     bag.add_argument("--seed", type=_whole, default=0)
     bag.add_argument("--params-file", help="take the sim_node section of this parameter file")
     bag.add_argument("--start", type=_number, help="stamp of the first sample (s), default now")
@@ -141,6 +147,7 @@ def _table(args: argparse.Namespace) -> int:
 def _bag(args: argparse.Namespace) -> int:
     from legdrop_sim.bag import BagError, write_bag
     from legdrop_sim.campaign import simulate_campaign
+    from legdrop_sim.damper_drop import DAMPER_SETUP, DamperBody, simulate_damper_campaign
 
     params: dict[str, Any] = {}
     if args.params_file:
@@ -149,22 +156,33 @@ def _bag(args: argparse.Namespace) -> int:
         params.pop(key, None)  # the command line's campaign, the file's bench
     dashboard_rate_hz = float(params.get("dashboard_rate_hz", 100.0))
     config = config_from_parameters(params)
-    config.setup(args.setup)  # an unknown setup fails before any work
+    alone = args.setup == DAMPER_SETUP
+    if alone and args.mode != "free":
+        raise UsageError(f"{DAMPER_SETUP} drops are free drops (--mode free)")
+    if not alone:
+        config.setup(args.setup)  # an unknown setup fails before any work
+    height = args.height if args.height is not None else (0.05 if alone else 0.14)
     if os.path.exists(args.out_dir):
         print(f"{PROG}: {args.out_dir} exists already; a bag is written to a new folder",
               file=sys.stderr)  # fmt: skip
         return 1
     started = time.monotonic()
     print(f"{PROG}: simulating {args.trials} {args.mode} drops of {args.setup} ...", flush=True)
-    campaign = simulate_campaign(
-        args.setup,
-        args.mode,
-        args.trials,
-        args.height,
-        mass_kg=args.mass,
-        seed=args.seed,
-        config=config,
-    )
+    if alone:
+        body = DamperBody() if args.mass is None else DamperBody(mass_kg=args.mass)
+        campaign = simulate_damper_campaign(
+            body, args.trials, height, seed=args.seed, config=config
+        )
+    else:
+        campaign = simulate_campaign(
+            args.setup,
+            args.mode,
+            args.trials,
+            height,
+            mass_kg=args.mass,
+            seed=args.seed,
+            config=config,
+        )
     t0 = time.time() if args.start is None else args.start
     try:
         summary = write_bag(
@@ -192,6 +210,7 @@ def _bag(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     from legdrop_sim.campaign import CampaignError
+    from legdrop_sim.damper_drop import DamperDropError
 
     try:
         args = _parser().parse_args(argv)
@@ -200,7 +219,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
-    except (DropError, CalibrationError, LegError, CampaignError, SimConfigError) as exc:
+    except (
+        DropError,
+        CalibrationError,
+        LegError,
+        CampaignError,
+        SimConfigError,
+        DamperDropError,
+    ) as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
