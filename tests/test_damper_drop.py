@@ -277,3 +277,15 @@ def test_legdrop_sim_writes_a_damper_bag_that_legdrop_analyze_fits(tmp_path):
         capture_output=True, text=True, env=dict(os.environ), timeout=60, check=False,
     )  # fmt: skip
     assert slow.returncode == 2 and "free drops" in slow.stderr
+
+
+def test_the_live_node_takes_the_damper_setups_as_the_offline_command_does():
+    from legdrop_analysis.analysis_node import _PARAMETERS, settings_from_parameters
+
+    values = {name: default for name, (default, _, _) in _PARAMETERS.items()}
+    assert settings_from_parameters(values).damper_setups == ()
+    values["damper_setups"] = f" {DAMPER_SETUP}, other ,"
+    assert settings_from_parameters(values).damper_setups == (DAMPER_SETUP, "other")
+    values["damper_setups"] = 3
+    with pytest.raises(ValueError, match="damper_setups"):
+        settings_from_parameters(values)

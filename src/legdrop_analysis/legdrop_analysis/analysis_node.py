@@ -97,11 +97,16 @@ _PARAMETERS: dict[str, tuple[Any, str, str | None]] = {
     "setup": ("", "setup label; '' = from legdrop/condition", "setup"),
     "orifice": ("", "orifice; '' = from legdrop/condition", "orifice"),
     "mode": ("", "'' = from the touch-down speed; 'free' or 'slow'", "mode"),
+    "damper_setups": (
+        "",
+        "setups of isolated damper drops, comma-separated (legdrop-analyze --damper-setup)",
+        "damper_setups",
+    ),
     "report_period_s": (1.0, "/diagnostics period", None),
     "idle_exit_s": (0.0, "exit once the streams are silent this long; 0 = never", None),
 }
 _INTS = ("encoder_span_samples", "force_span_samples")
-_STRINGS = ("filter_preset", "setup", "orifice", "mode")
+_STRINGS = ("filter_preset", "setup", "orifice", "mode", "damper_setups")
 
 
 def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
@@ -117,6 +122,8 @@ def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
                 raise ValueError(f"parameter {name} must be a whole number, got {value!r}")
         else:
             value = check_float(name, value, minimum=0.0, positive=name == "mass_kg")
+        if name == "damper_setups":
+            value = tuple(part.strip() for part in value.split(",") if part.strip())
         if field is not None:
             fields[field] = value
     settings = AnalysisSettings(**fields)
