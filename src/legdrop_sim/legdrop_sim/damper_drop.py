@@ -27,13 +27,14 @@ the stop) are events, so each phase is integrated on its own (solve_ivp,
 DOP853, tight tolerances), and the books balance (:attr:`DamperDrop.energy_error_j`).
 
 The truth kept per drop (:class:`DamperDropTruth`): the damping law's rate
-(for the linear law its coefficient; for the orifice law the slope of the
-least-squares line of the law's force against speed, sampled evenly in time
-over the true settling slope, the piston speeds from the peak force until
-the force has fallen to 10 % of it, as :func:`legdrop_analysis.damper.fit_damper`
-takes it), the rate the body's speed sees through the compliance (see
-:func:`apparent_rate_nspm`), the time from impact to peak force, the peak
-force, and the energies.
+(for the linear law its coefficient; for the orifice law, which has no
+single rate, the slope of the least-squares line of the law's force against
+the true piston speed, taken evenly in time over the true settling slope:
+from the peak force until the force has fallen to 10 % of it, the window
+:func:`legdrop_analysis.damper.fit_damper` aims at, though its 1 kHz
+samples start later), the rate the body's speed sees through the
+compliance (see :func:`apparent_rate_nspm`), the time from impact to peak
+force, the peak force, and the energies.
 
 :func:`simulate_damper_campaign` puts drops one after another through the
 same sensor models, timeline and :class:`legdrop_sim.campaign.Campaign` as
