@@ -97,6 +97,7 @@ def settings_from(args: argparse.Namespace) -> AnalysisSettings:
         "mode": args.mode,
         "force_alignment": args.force_alignment,
         "force_lag_s": args.force_lag_s,
+        "damper_setups": tuple(args.damper_setup or ()),
     }
     if args.mass_kg is not None:
         values["mass_kg"] = args.mass_kg

@@ -57,6 +57,7 @@ class AnalysedDrop:
             out["damper_r_squared"] = self.damper.r_squared
             out["damper_time_to_peak_s"] = self.damper.time_to_peak_s
             out["damper_e_dissipated_j"] = self.damper.e_dissipated_j
+            out["damper_e_balance_j"] = self.damper.e_balance_j
         return out
 
 
@@ -382,9 +383,21 @@ def _drop(bag: str, ns: str, result: DropResult, dampers: set[str]) -> AnalysedD
     fit = None
     if result.loop is not None and result.figures.get("setup") in dampers:
         try:
-            fit = fit_damper(result.loop)
+            fit = fit_damper(
+                result.loop,
+                mass_kg=result.figures.get("mass_kg"),
+                touch_down_speed_mps=result.figures.get("touch_down_speed_mps"),
+            )
         except DamperFitError as exc:
             result.warnings.append(f"no damper fit: {exc}")
+        flagged = result.figures.get("force_flagged") or 0
+        if fit is not None and flagged:
+            # a force beyond the ADC's rails is flagged and left out: the
+            # fit then starts below the true peak, on slower speeds
+            result.warnings.append(
+                f"damper fit without {flagged} flagged force sample(s) of the contact"
+                " (saturated? the rate and the peak miss them)"
+            )
     return AnalysedDrop(bag, ns, result, fit)
 
 
