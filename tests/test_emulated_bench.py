@@ -63,6 +63,7 @@ class Session:
         self.forces = {}  # (setup, mode) -> ([force tables], true ground force of host time)
         self.encoders = {}  # (setup, mode) -> [encoder tables]
         self.conditions = {}  # (setup, mode) -> the campaign's Condition
+        self.hip_height = {}  # (setup, mode) -> true hip height of host time
 
 
 @pytest.fixture(scope="module")
@@ -72,9 +73,13 @@ def session(ros, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("emulated_bench")
     out = Session()
     log = open(tmp / "analysis_node.log", "wb")  # noqa: SIM115 - closed below
+    # The force stamps' lag taken out by the fit of F = m (y'' + g) (README,
+    # "The lag of the force stamps"): the emulated serial path's lag is not
+    # known beforehand, as a real USB path's is not.
     analysis = subprocess.Popen(
-        [str(BIN / "analysis_node")], stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ)
-    )
+        [str(BIN / "analysis_node"), "--ros-args", "-p", "force_alignment:=fit"],
+        stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ),
+    )  # fmt: skip
     node = Node("legdrop_bench_listener")
     current = {"key": None}
 
@@ -110,6 +115,7 @@ def session(ros, tmp_path_factory):
             bench.start()
             try:
                 out.forces[key] = ([], bench.ground_force)
+                out.hip_height[key] = bench.hip_height
                 out.encoders[key] = []
                 out.conditions[key] = bench.campaign.condition
                 out.truth[key] = bench.truth
@@ -181,21 +187,31 @@ def test_every_drop_is_found_once(session, setup, mode):
         assert near[0]["mode"] == mode
 
 
-# What the chain does not meet yet (issue 7 asks for E_effective within 1 %
-# and the composition within 2 mJ): the force stamps lag the motion they
-# describe by 0.2 to 0.5 ms here, wandering from drop to drop (the pty and
-# the reader threads of two busy processes on a shared 2-core machine; the
-# bridge cannot see the fixed part of a one-way latency), and the 15 g
-# foot's impact pulse is not resolved at 1 kHz (README.md, known limits).
-# Measured (three runs, 2026-12-13): spring_only free drops -25 to +9 % on
-# average (single drops up to 57 %), hydraulic_1214H free -8 to -6 % (up to
-# 23 %), slow drops within 0.8 to 1.4 %; E_impact 6 to 21 mJ off. A
-# per-contact lag fit from the data (F = m (y'' + g)) is not done.
+# What the chain does not meet yet (issue 7 asks for E_effective within 1 %):
+# single drops. With the force stamps' lag fitted out by the analysis
+# (force_alignment fit; the emulated serial path makes the stamps 0.2 to
+# 0.5 ms late) the campaign means come within 1 %, but single free drops
+# scatter by several percent: the 15 g foot's impact pulse is not resolved
+# at 1 kHz and the force channel's noise is close to 1 % of an undamped loop
+# (README.md, known limits; the simulator alone, without the serial path:
+# spring_only -3.3 % mean, 6.3 % worst), and the fit's own scatter (tens of
+# microseconds) moves a spring-only loop by about 0.5 % per 10 us. Measured
+# (two runs, 2026-12-13): spring_only free mean +0.17 and +0.57 %, worst
+# drop 9.3 and 11.4 %; hydraulic_1214H free +0.25 and -0.43 %, worst 3.5 and
+# 2.7 %; slow drops worst 0.8 to 1.2 %.
 NOT_MET = pytest.mark.xfail(
-    reason="not met yet: force stamp lag of the serial path and the foot's impact pulse"
-    " (see the comment above)",
+    reason="not met yet for single drops: the foot's impact pulse at 1 kHz and the force"
+    " channel's noise (see the comment above)",
     strict=False,
 )
+
+
+#: How far the applied lag may be from the true one: the fit's scatter on
+#: simulated drops (within 100 us per contact, tests/test_alignment.py), and
+#: the emulated lag's wander between the five contacts whose median is
+#: applied (up to 0.4 ms within a campaign, the test below allows).
+LAG_RMS_TOLERANCE_S = 100e-6
+LAG_TOLERANCE_S = 250e-6
 
 
 @NOT_MET
@@ -211,6 +227,16 @@ def test_slow_drops_effective_energy_is_the_true_loop_within_two_percent(session
     # what is left is the chain itself (every sample, calibration, stamps).
     errors = effective_energy_errors(session, setup, "slow")
     assert np.abs(errors).max() < 0.02
+
+
+@pytest.mark.parametrize("setup", ["spring_only", "hydraulic_1214H"])
+def test_free_drops_effective_energy_is_the_true_loop_on_average(session, setup):
+    # With the lag fitted out the mean comes within 1 % (measured twice); the
+    # test holds it within 3 %: ten drops that scatter by several percent
+    # each (above) leave the mean uncertain by about 1 %. With the lag left
+    # in, the mean was -25 to +9 % (spring_only) and -8 to -6 % (1214H).
+    errors = effective_energy_errors(session, setup, "free")
+    assert abs(errors.mean()) < 0.03
 
 
 def effective_energy_errors(session, setup, mode):
@@ -239,7 +265,6 @@ def test_composition_recovers_the_true_friction_within_2_mj(session):
         assert abs(row.e_cfriction.mean - friction) < 2e-3
 
 
-@NOT_MET
 def test_composition_recovers_the_true_impact_within_2_mj(session):
     impact = np.mean([d.e_impact_loop_j for d in session.truth[("spring_only", "free")]])
     got = composition(session)["spring_only"].e_impact.mean
@@ -281,3 +306,50 @@ def test_force_and_position_stay_aligned_across_the_two_device_clocks(session):
         print(f"{key}: lag per drop {np.round(lags * 1e6).astype(int).tolist()} us")
         assert np.all(np.abs(lags) < 0.7e-3), key
         assert lags.max() - lags.min() < 0.4e-3, key
+
+
+def position_lag_s(t, y, hip_height):
+    """The lag of position samples (t, y) against the true hip height, as
+    force_lag_s (an offset of the positions is fitted alongside)."""
+    lags = np.arange(-1e-3, 1e-3 + 1e-9, 5e-6)
+    spread = []
+    for lag in lags:
+        r = y - hip_height(t + lag)
+        spread.append(np.mean(np.abs(r - np.median(r))))
+    return float(lags[int(np.argmin(spread))])
+
+
+def test_the_analysis_finds_the_lag_between_force_and_position(session):
+    # The true lag of the force stamps against the positions, per free drop:
+    # the force's against the true ground force, less the positions' against
+    # the true hip height (a read returns the AS5311's latest internal
+    # sample: on average half its period, 48 us, older than the read, which
+    # the analysis puts right; the rest is the encoder node's stamps).
+    half_internal = 0.5 / 10.4e3
+    results = [figures_of(m) for m in session.drops]
+    for key, (tables, ground_force) in session.forces.items():
+        if key[1] != "free":
+            continue
+        force = np.concatenate(tables)
+        force = force[force[:, 3] == 0]
+        enc = np.concatenate(session.encoders[key])
+        enc = enc[(enc[:, 3].astype(int) & ENCODER.unusable_flags) == 0]
+        errors, fitted = [], 0
+        for truth in session.truth[key]:
+            f_in = (force[:, 1] > truth.t_touch_down_s) & (force[:, 1] < truth.t_lift_off_s)
+            e_in = (enc[:, 1] > truth.t_touch_down_s) & (enc[:, 1] < truth.t_lift_off_s)
+            force_late = -force_lag_s(force[f_in, 1], force[f_in, 2], ground_force)
+            position_late = -position_lag_s(enc[e_in, 1], enc[e_in, 2], session.hip_height[key])
+            true_lag = force_late - (position_late - half_internal)
+            (got,) = [
+                f for f in results
+                if f["bounce"] == 0 and abs(f["t_touch_down_s"] - truth.t_touch_down_s) < 0.05
+            ]  # fmt: skip
+            fitted += got["force_lag_fit_refused"] is None
+            errors.append(got["force_lag_s"] - true_lag)
+        errors = np.array(errors)
+        per_drop = np.round(errors * 1e6).astype(int).tolist()
+        print(f"{key}: applied lag minus true, per drop {per_drop} us;"
+              f" {fitted} of {len(errors)} first contacts fitted")  # fmt: skip
+        assert np.sqrt(np.mean(errors**2)) < LAG_RMS_TOLERANCE_S, key
+        assert np.all(np.abs(errors) < LAG_TOLERANCE_S), key

@@ -250,6 +250,12 @@ FIGURE_KEYS = (
     "force_flagged",
     "encoder_span",
     "force_span",
+    "force_lag_s",
+    "force_lag_from",
+    "force_lag_fit_s",
+    "force_lag_fit_std_s",
+    "force_lag_fit_mass_kg",
+    "force_lag_fit_refused",
 )
 
 

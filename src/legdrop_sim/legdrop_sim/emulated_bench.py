@@ -70,6 +70,14 @@ class EmulatedBenchConfig:
     trajectory_rate_hz: float = 50_000.0
     #: time between starting the nodes and the campaign's t = 0
     lead_s: float = 6.0
+    #: SCHED_FIFO priority of the encoder's sampler (0 = normal scheduling).
+    #: As on the bench (config/bench.yaml, the Pi recipe): sharing two cores
+    #: with the other nodes at normal priority, the 8 kHz reads came in
+    #: bursts with holes of 1 to 4.5 ms (about 40 a second; 17 to 27 % of
+    #: them late), at priority 50 under 1 % late and 1 to 9 holes over 1 ms
+    #: in 20 s. Where the priority is not permitted the node says so and
+    #: samples at normal priority.
+    encoder_rt_priority: int = 50
     #: extra ROS arguments for every node (e.g. a namespace remap)
     ros_args: tuple[str, ...] = ()
 
@@ -177,7 +185,7 @@ class EmulatedBench:
         )  # fmt: skip
         self._start(
             "encoder_node", "backend:=emulated", f"emulated_trajectory:={trajectory}",
-            f"emulated_start_s:={self.t0!r}",
+            f"emulated_start_s:={self.t0!r}", f"rt_priority:={cfg.encoder_rt_priority}",
         )  # fmt: skip
         self._start(
             "force_bridge_node", f"port:={self.standin.port}",
@@ -240,12 +248,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mass", type=float, default=0.408)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--crystal-ppm", type=float, default=80.0)
+    parser.add_argument(
+        "--rt-priority", type=int, default=50, help="the encoder sampler's SCHED_FIFO priority"
+    )
     parser.add_argument("--truth", help="write the drops' truth (host-clock times) as JSON")
     args = parser.parse_args(argv)
     config = EmulatedBenchConfig(
         setup=args.setup, mode=args.mode, trials=args.trials, height_m=args.height,
         mass_kg=args.mass, seed=args.seed, crystal_ppm=args.crystal_ppm,
-        ros_args=tuple(ros_args),
+        encoder_rt_priority=args.rt_priority, ros_args=tuple(ros_args),
     )  # fmt: skip
     try:
         bench = EmulatedBench(config)
