@@ -726,6 +726,11 @@ def simulate_fall(
             settled = True
             break
         events.append(FallEvent(t, record, tuple(state)))
+        if fired == "contact":
+            # The foot meets its pad: the step size of the flight before is
+            # far too long for the pad's stiffness (its trial step overflows
+            # and is rejected); let the integrator choose the first step.
+            step = None
     events.sort(key=lambda e: e.t)
     return Fall(
         dynamics=dyn,
