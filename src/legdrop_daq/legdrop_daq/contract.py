@@ -132,9 +132,13 @@ class QosSpec:
             raise ValueError(f"depth must be at least 1, got {self.depth}")
 
 
-#: Full-rate batch topics: nothing may be lost, and a slow subscriber gets a
-#: queue of a second of batches before the publisher has to wait.
-BATCH_QOS = QosSpec("reliable", "volatile", 100)
+#: Full-rate batch topics: nothing may be lost. Reliable keep-last drops the
+#: oldest batch a subscriber has not yet acknowledged once ``depth`` newer
+#: ones are queued, so the depth is how long a subscriber may stall (a
+#: recorder flushing to disk, a busy workstation) before it loses data: ten
+#: seconds of 10 ms batches. (With 100, one second, the emulated bench's
+#: listener lost 1.6 s of force batches while the machine was overloaded.)
+BATCH_QOS = QosSpec("reliable", "volatile", 1000)
 #: legdrop/condition: the last condition reaches nodes that start later
 #: (a recorder, an analysis node started mid-session).
 CONDITION_QOS = QosSpec("reliable", "transient_local", 1)

@@ -78,6 +78,12 @@ class EmulatedBenchConfig:
     #: in 20 s. Where the priority is not permitted the node says so and
     #: samples at normal priority.
     encoder_rt_priority: int = 50
+    #: The sampler's busy-wait before each deadline (the node's spin_s). At
+    #: real-time priority its wake-ups are on time without it, and sleeping
+    #: leaves the two cores to the other nodes (busy-waiting 50 us of every
+    #: 125 us took 40 % of a core): 2.3 % of the reads late, none of the
+    #: holes over 2.2 ms.
+    encoder_spin_s: float = 0.0
     #: extra ROS arguments for every node (e.g. a namespace remap)
     ros_args: tuple[str, ...] = ()
 
@@ -186,6 +192,7 @@ class EmulatedBench:
         self._start(
             "encoder_node", "backend:=emulated", f"emulated_trajectory:={trajectory}",
             f"emulated_start_s:={self.t0!r}", f"rt_priority:={cfg.encoder_rt_priority}",
+            f"spin_s:={cfg.encoder_spin_s!r}",
         )  # fmt: skip
         self._start(
             "force_bridge_node", f"port:={self.standin.port}",

@@ -228,7 +228,7 @@ class SimNode(Node):
         self._take_chunks()
         due = (time.monotonic() - self._wall0) * self.speed
         # after a stall (a busy machine) catch up at twice the pace, not in one
-        # burst that would overflow the subscribers' queues of 100 batches
+        # burst that would overflow the subscribers' queues (BATCH_QOS depth)
         budget = self._burst
         while self._frames and self._frames[0].t_end_s <= due + 1e-9 and budget > 0:
             budget -= 1
