@@ -64,7 +64,7 @@ def test_bag_writer_stores_contract_types_qos_and_values(tmp_path, storage):
         qos = {c.topic: c.ext.offered_qos_profiles[0] for c in reader.connections}
         assert qos["legdrop/condition"].durability == QosDurability.TRANSIENT_LOCAL
         assert qos["legdrop/encoder/samples"].reliability == QosReliability.RELIABLE
-        assert qos["legdrop/encoder/samples"].depth == 100
+        assert qos["legdrop/encoder/samples"].depth == BATCH_QOS.depth
         got = {ENCODER.name: [], FORCE.name: []}
         for connection, _, raw in reader.messages():
             msg = reader.deserialize(raw, connection.msgtype)

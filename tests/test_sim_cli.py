@@ -12,7 +12,13 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
 
-from legdrop_daq.contract import CONDITION_TOPIC, ENCODER, ENCODER_JOINT_STATE_TOPIC, FORCE
+from legdrop_daq.contract import (
+    BATCH_QOS,
+    CONDITION_TOPIC,
+    ENCODER,
+    ENCODER_JOINT_STATE_TOPIC,
+    FORCE,
+)
 from legdrop_sim.bag import TRUTH_KEY
 from legdrop_sim.campaign import campaign_frames, simulate_campaign
 from legdrop_sim.drop import Damper, simulate_drop
@@ -165,11 +171,11 @@ def test_bag_deserialises_with_rclpy_to_what_the_node_publishes(storage, tmp_pat
     force = np.concatenate([FORCE.from_msg(m) for t, m in got if t == FORCE.topic])
     np.testing.assert_array_equal(force, campaign.force_table(float(start)))
 
-    # offered QoS of the contract: the condition transient local, batches depth 100
+    # offered QoS of the contract: the condition transient local, batches keep last
     condition_qos = connections["/" + CONDITION_TOPIC].ext.offered_qos_profiles[0]
     assert condition_qos.durability.name == "TRANSIENT_LOCAL"
     batch_qos = connections["/" + ENCODER.topic].ext.offered_qos_profiles[0]
-    assert (batch_qos.reliability.name, batch_qos.depth) == ("RELIABLE", 100)
+    assert (batch_qos.reliability.name, batch_qos.depth) == ("RELIABLE", BATCH_QOS.depth)
     assert "/" + ENCODER_JOINT_STATE_TOPIC in connections
 
     # log times are the publication times; the truth travels with the bag
