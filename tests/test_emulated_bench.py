@@ -196,9 +196,9 @@ def test_every_drop_is_found_once(session, setup, mode):
 # (README.md, known limits; the simulator alone, without the serial path:
 # spring_only -3.3 % mean, 6.3 % worst), and the fit's own scatter (tens of
 # microseconds) moves a spring-only loop by about 0.5 % per 10 us. Measured
-# (two runs, 2026-12-13): spring_only free mean +0.17 and +0.57 %, worst
-# drop 9.3 and 11.4 %; hydraulic_1214H free +0.25 and -0.43 %, worst 3.5 and
-# 2.7 %; slow drops worst 0.8 to 1.2 %.
+# (four runs, 2026-12-13): spring_only free mean +0.17 to -2.57 %, worst
+# drop 9.3 to 15.5 %; hydraulic_1214H free within 0.43 %, worst 2.7 to
+# 3.6 %; slow drops worst 0.8 to 1.7 %.
 NOT_MET = pytest.mark.xfail(
     reason="not met yet for single drops: the foot's impact pulse at 1 kHz and the force"
     " channel's noise (see the comment above)",
@@ -210,8 +210,8 @@ NOT_MET = pytest.mark.xfail(
 #: simulated drops (within 100 us per contact, tests/test_alignment.py), and
 #: the emulated lag's wander from drop to drop (up to 0.2 ms between
 #: neighbours here; the analysis applies the median of the last five
-#: contacts, a drop and its predecessors' bounces). Measured over two runs
-#: (three campaigns): RMS 54 to 84 us, worst 166 and 220 us.
+#: contacts, a drop and its predecessors' bounces). Measured over three
+#: runs (five campaigns): RMS 54 to 84 us, worst 152 to 220 us.
 LAG_RMS_TOLERANCE_S = 150e-6
 LAG_TOLERANCE_S = 300e-6
 
@@ -234,8 +234,8 @@ def test_slow_drops_effective_energy_is_the_true_loop_within_two_percent(session
 @pytest.mark.parametrize("setup", ["spring_only", "hydraulic_1214H"])
 def test_free_drops_effective_energy_is_the_true_loop_on_average(session, setup):
     # A guard of the lag fit in the chain, not issue 7's 1 %: with the lag
-    # fitted out the mean came to +0.17, +0.57 and -1.53 % (spring_only) and
-    # +0.25, -0.43 and -0.25 % (hydraulic_1214H) in three runs; ten drops
+    # fitted out the mean came to +0.17, +0.57, -1.53 and -2.57 % (spring_only)
+    # and +0.25, -0.43, -0.25 and -0.42 % (hydraulic_1214H) in four runs; ten drops
     # that scatter by several percent each, and the fit's scatter (10 us is
     # 0.5 mJ of a spring-only loop), leave a spring-only mean uncertain by
     # more than 1 %. With the lag left in, the mean was -25 to +9 %
@@ -270,11 +270,11 @@ def test_composition_recovers_the_true_friction_within_2_mj(session):
         assert abs(row.e_cfriction.mean - friction) < 2e-3
 
 
-# Met in three runs (0.14, 0.05 and 1.22 mJ off) but not held: E_impact is
+# Met in four runs (0.14, 0.05, 1.22 and 1.99 mJ off) but not held: E_impact is
 # the spring-only free drops' mean less the slow ones', and that mean moves
 # by about 1 mJ from run to run (the lag fit's scatter, above).
 @pytest.mark.xfail(
-    reason="met in three runs, not yet held: the spring-only free mean moves by about"
+    reason="met in four runs, not yet held: the spring-only free mean moves by about"
     " 1 mJ from run to run (see the comment above)",
     strict=False,
 )
