@@ -29,8 +29,10 @@ fits that relation over a contact:
   not shift the signal in time, and its smooth weights keep the estimate
   smooth from one point to the next (:func:`local_acceleration`). The
   positions are taken at the times of the AS5311's internal samples (the
-  analysis finds that clock's phase), put on a uniform grid by cubic
-  interpolation, and the fit is a convolution;
+  analysis finds that clock's phase) and fitted where they are, on a
+  uniform grid of centres: late reads leave holes, and a window that
+  spans a hole longer than ``max_gap_s`` or is too thin on one side gives
+  no value;
 - the same smoothing for the force (``match_force``): a local fit returns
   the true acceleration smoothed with a known bump, the second integral of
   its weights (:func:`_acceleration_kernel`); the force samples are smoothed
@@ -71,15 +73,15 @@ the fitted mass is off, or the model leaves more than ``max_rms_fraction``
 of the force's variation unexplained. Slow drops are refused (their force
 changes over seconds: no lag in it), so are short or weak contacts.
 
-Measured (README.md, "The lag of the force stamps"): on simulated free
-drops the lag comes out within 9 to 17 us RMS for spring-only and
-diaphragm legs, 20 to 40 us for hydraulic_1214H, about 100 to 200 us for
-hydraulic_1210M (whose force hardly changes; it matters least there).
+Measured (README.md, "The lag of the force stamps"; tests/test_alignment.py,
+bench/sim_accuracy.py --only alignment): on simulated free drops with the
+15 g foot the applied lag is within 40 us of the true one for spring-only,
+diaphragm and hydraulic_1214H legs (the latter 20 to 35 us late: the foot
+sinking into its pad is not in the model); hydraulic_1210M's first contacts
+are refused (its force hardly changes; it matters least there).
 
-:class:`LagTracker` keeps the accepted lags of recent contacts; a contact
-whose own fit is refused takes their median (by default the last one:
-the lag wanders by hundreds of microseconds between drops on the emulated
-bench).
+:class:`LagTracker` keeps the accepted lags of recent contacts, and the
+analysis applies their median (AnalysisSettings.force_lag_history, 5).
 
 Everything here is a function of the samples given (stamps and values),
 never of batch boundaries or arrival times, so the live node and the offline
@@ -629,10 +631,10 @@ def _lag_std(jac: np.ndarray, r: np.ndarray) -> float:
     force samples share position samples and, smoothed alike, force
     samples; what the model misses is smooth): the variance times
     1 + 2 sum of the residuals' autocorrelation at lags 1, 2, ..., summed
-    while it stays positive. On simulated drops (README.md) the errors of
-    the lag are then 1.0 to 1.1 standard errors RMS for the undamped and
-    lightly damped legs, 1.4 to 2 for the hydraulic dampers, whose force
-    varies least."""
+    while it stays positive. tests/test_alignment.py holds the error of
+    the lag within four of these standard errors (plus 5 us) on analytic
+    drops; on the simulator's drops with a foot the model's bias can
+    exceed that (the hydraulic setups, README.md)."""
     n, p = jac.shape
     if n <= p:
         return math.inf
