@@ -81,18 +81,21 @@ def read_only(path: Path) -> float:
     return time.perf_counter() - start
 
 
-def offline(path: Path, data_s: float, samples: int, repeat: int) -> None:
+def offline(path: Path, data_s: float, samples: int, repeat: int, alignment: str) -> None:
     baseline = min(read_only(path) for _ in range(repeat))
     times, cpu = [], []
     for _ in range(repeat):
         start, start_cpu = time.perf_counter(), time.process_time()
-        report = analyze_bags([path], AnalysisSettings())
+        report = analyze_bags([path], AnalysisSettings(force_alignment=alignment))
         times.append(time.perf_counter() - start)
         cpu.append(time.process_time() - start_cpu)
         assert not report.errors, report.errors
     best, median = min(times), float(np.median(times))
     contacts = len(report.drops)
-    print(f"offline: {contacts} contacts, {samples} samples, {data_s:.1f} s of data ({load()})")
+    print(
+        f"offline: {contacts} contacts, {samples} samples, {data_s:.1f} s of data,"
+        f" force_alignment {alignment} ({load()})"
+    )
     print(
         f"  read + deserialise only (best of {repeat}): {baseline:.2f} s"
         f" ({samples / baseline / 1e6:.2f} M samples/s)"
@@ -108,7 +111,7 @@ def offline(path: Path, data_s: float, samples: int, repeat: int) -> None:
     )
 
 
-def live(path: Path, live_s: float) -> None:
+def live(path: Path, live_s: float, alignment: str) -> None:
     from rosbags.highlevel import AnyReader
 
     with reserve_domain_id() as lease, tempfile.TemporaryDirectory() as logs:
@@ -130,7 +133,8 @@ def live(path: Path, live_s: float) -> None:
         )
 
         node_proc = subprocess.Popen(
-            [str(Path(sys.executable).parent / "analysis_node")],
+            [str(Path(sys.executable).parent / "analysis_node"), "--ros-args", "-p",
+             f"force_alignment:={alignment}"],
             env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         rclpy.init()
@@ -243,13 +247,17 @@ def main() -> int:
         default="sim",
         help="drops of legdrop_sim (hydraulic_1214H, bouncing until rest) or the closed-form leg",
     )
+    parser.add_argument(
+        "--force-alignment", choices=["none", "fixed", "fit"], default="none",
+        help="the analysis's force_alignment (README: the lag of the force stamps)",
+    )  # fmt: skip
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="legdrop-bench-") as tmp:
         print(f"writing a {args.drops}-drop bag ...", flush=True)
         path, data_s, samples = build_bag(Path(tmp), args.drops, args.source)
-        offline(path, data_s, samples, args.repeat)
+        offline(path, data_s, samples, args.repeat, args.force_alignment)
         if args.live_s > 0:
-            live(path, args.live_s)
+            live(path, args.live_s, args.force_alignment)
     return 0
 
 

@@ -315,7 +315,7 @@ def alignment(trials: int, seed: int, lag_s: float = 300e-6) -> None:
         lagged = force.copy()
         lagged[:, 1] += lag_s
         rows = {}
-        for name, table, mode in (("fit", lagged, "fit"), ("off", force, "off")):
+        for name, table, mode in (("fit", lagged, "fit"), ("off", force, "none")):
             settings = AnalysisSettings(setup=setup, force_alignment=mode)
             got = feed(DropAnalyser(settings), run.encoder_table(STAMP0), table)
             rows[name] = Measured(run, {"default": [first_contact_of(got, d) for d in run.drops]})

@@ -206,3 +206,23 @@ def test_bad_parameter_at_start_is_one_line_and_exit_2(launch):
     output = node.output()
     assert "analysis_node: parameter mass_kg must be > 0" in output
     assert "Traceback" not in output
+
+
+def test_force_alignment_from_the_command_line(make_node, spin, launch):
+    # ROS reads a parameter's text as YAML, where "off" is false: the mode
+    # that leaves the stamps alone is "none", and "off" gets a one-line reason.
+    node = launch(
+        "analysis_node", "--ros-args", "-p", "force_alignment:=none",
+        "-p", "force_lag_s:=-0.0003",
+    )  # fmt: skip
+    probe = make_node("legdrop_alignment_probe")
+    client = AsyncParameterClient(probe, "analysis_node")
+    assert client.wait_for_services(timeout_sec=20.0), node.output()
+    future = client.get_parameters(["force_alignment", "force_lag_s"])
+    assert spin([probe], future.done, 10.0)
+    mode, lag = future.result().values
+    assert (mode.string_value, lag.double_value) == ("none", -0.0003)
+    off = launch("analysis_node", "--ros-args", "-p", "force_alignment:=off")
+    assert off.wait(timeout=30) == 2
+    assert "parameter force_alignment must be a string, got False (ROS reads off" in off.output()
+    assert "Traceback" not in off.output()

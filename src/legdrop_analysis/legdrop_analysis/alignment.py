@@ -100,7 +100,8 @@ import numpy as np
 G = 9.81
 
 #: What the lag alignment can do (AnalysisSettings.force_alignment).
-ALIGNMENT_MODES = ("fit", "fixed", "off")
+#: ("none", not "off": a ROS parameter or YAML file reads off as false.)
+ALIGNMENT_MODES = ("fit", "fixed", "none")
 
 
 class AlignmentError(ValueError):

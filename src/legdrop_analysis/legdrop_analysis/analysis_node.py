@@ -96,7 +96,7 @@ _PARAMETERS: dict[str, tuple[Any, str, str | None]] = {
     ),
     "force_alignment": (
         _BASE.force_alignment,
-        "force stamps against position: 'off', 'fixed' (by force_lag_s) or 'fit'",
+        "force stamps against position: 'none', 'fixed' (by force_lag_s) or 'fit'",
         "force_alignment",
     ),
     "force_lag_s": (
@@ -132,7 +132,8 @@ def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
         value = values[name]
         if name in _STRINGS:
             if not isinstance(value, str):
-                raise ValueError(f"parameter {name} must be a string, got {value!r}")
+                hint = " (ROS reads off as false: write none)" if isinstance(value, bool) else ""
+                raise ValueError(f"parameter {name} must be a string, got {value!r}{hint}")
         elif name in _INTS:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"parameter {name} must be a whole number, got {value!r}")

@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--force-alignment",
         choices=ALIGNMENT_MODES,
-        default="off",
+        default="none",
         help="force stamps against position: off, fixed (--force-lag-s) or fit (README)",
     )
     p.add_argument(

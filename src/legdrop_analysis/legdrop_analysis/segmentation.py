@@ -129,14 +129,14 @@ class AnalysisSettings:
     encoder_internal_rate_hz: float = INTERNAL_RATE_HZ
     #: Force against position (:mod:`legdrop_analysis.alignment`): the force
     #: stamps of a contact are moved back by its lag before anything else is
-    #: located or integrated. "off": the stamps as they come; "fixed": every
+    #: located or integrated. "none": the stamps as they come; "fixed": every
     #: contact by ``force_lag_s``; "fit": each contact by the lag fitted from
     #: F = m (y'' + g): by the median of the last ``force_lag_history``
     #: accepted fits, this contact's included (the lag of a serial path is
     #: steady; one contact's fit scatters by tens of microseconds); before
     #: any fit is accepted (slow drops, weak or short contacts are refused)
     #: by ``force_lag_s``.
-    force_alignment: str = "off"
+    force_alignment: str = "none"
     force_lag_s: float = 0.0
     force_lag_history: int = 5
 
@@ -815,11 +815,11 @@ class DropAnalyser:
         mass: float,
     ) -> tuple[float, str, LagFit | None]:
         """How far to move this contact's force stamps back, where that
-        came from ("off", "fixed", "median of N fit(s)"), and the contact's
+        came from ("none", "fixed", "median of N fit(s)"), and the contact's
         own fit (None unless force_alignment is "fit")."""
         s = self.settings
-        if s.force_alignment == "off":
-            return 0.0, "off", None
+        if s.force_alignment == "none":
+            return 0.0, "none", None
         if s.force_alignment == "fixed":
             return s.force_lag_s, "fixed", None
         try:
