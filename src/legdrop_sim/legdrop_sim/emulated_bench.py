@@ -78,12 +78,12 @@ class EmulatedBenchConfig:
     #: in 20 s. Where the priority is not permitted the node says so and
     #: samples at normal priority.
     encoder_rt_priority: int = 50
-    #: The sampler's busy-wait before each deadline (the node's spin_s). At
-    #: real-time priority its wake-ups are on time without it, and sleeping
-    #: leaves the two cores to the other nodes (busy-waiting 50 us of every
-    #: 125 us took 40 % of a core): 2.3 % of the reads late, none of the
-    #: holes over 2.2 ms.
-    encoder_spin_s: float = 0.0
+    #: The sampler's busy-wait before each deadline (the node's spin_s, its
+    #: default). Sleeping instead (0) left 2.3 % of the reads late instead
+    #: of under 1 % and saved 40 % of a core, but in the two full runs with
+    #: it the force stamps' lag wandered more (up to 0.76 ms, against 0.51 ms
+    #: in three runs with the busy-wait).
+    encoder_spin_s: float = 50e-6
     #: extra ROS arguments for every node (e.g. a namespace remap)
     ros_args: tuple[str, ...] = ()
 
