@@ -23,8 +23,8 @@ setup(
     license="BSD-3-Clause",
     entry_points={
         "console_scripts": [
-            "stream_monitor_node = legdrop_analysis.stream_monitor_node:main",
-            "analysis_node = legdrop_analysis.analysis_node:main",
+            "stream_monitor_node = legdrop_analysis.nodes.stream_monitor_node:main",
+            "analysis_node = legdrop_analysis.nodes.analysis_node:main",
             "legdrop-analyze = legdrop_analysis.analyze:main",
         ],
     },

@@ -1,111 +1,57 @@
 """Force against position: the lag between the two streams' stamps, from the data.
 
-The encoder and the force channel stamp their samples on different device
-clocks. The force bridge maps the Arduino's micros() onto the host clock
-from the fastest deliveries it sees, so whatever latency the serial path
-adds at least (USB frames, the 16U2, the driver; on the emulated bench a pty
-and a reader thread), the error of that mapping, and the delay of an
-anti-alias filter in front of the ADC stay in its stamps: every force
-sample is stamped ``lag`` after the moment it describes. A lag bends the
-work loop (the integral of F dc): the loading branch reads the force of an
-earlier compression and the return branch that of a later one. On the
-simulated bench 0.1 ms of lag moves E_effective by 5.5 mJ for a spring-only
-leg (14 % of its 40 mJ loop), 5.4 mJ for the diaphragm, 3 mJ for
-hydraulic_1214H and 1 mJ for hydraulic_1210M.
+The encoder and the force channel stamp their samples on different clocks,
+and whatever the force path adds (USB serial, the bridge's clock mapping, an
+anti-alias filter) stays in the force stamps: each force sample is stamped
+``lag`` after the moment it describes, which bends the work loop. Both
+sensors see one motion: with the hip a point mass m on a (nearly) massless
+leg, the force in contact is F(t) = m (y''(t) + g).
 
-Both sensors see the same motion. With the hip a point mass m on a
-(nearly) massless leg, the vertical ground reaction force in contact is
+:func:`estimate_force_lag` fits that relation over one contact: the
+acceleration from a local quadratic of the positions (biweight over
++-``half_width_s``, centred so it does not shift in time), the force
+smoothed with the same kernel, then a least-squares search over the lag
+with mass and offset free; touch-down, lift-off, force steps and outliers
+are left out, and the standard error comes from the fit's covariance
+widened by the residuals' correlation. A contact that cannot tell its lag
+(slow, short, weak, not following the model) is refused with the reason.
+:class:`LagTracker` keeps the accepted lags of recent contacts.
 
-    F(t) = m (y''(t) + g)
-
-(joint friction is internal to the leg; an unsprung foot of mass m_f
-resting on the plate makes it m_hip y'' + m g, and its ringing after
-impact adds a pulse the model does not describe). :func:`estimate_force_lag`
-fits that relation over a contact:
-
-- the acceleration from the 8 kHz position: a local quadratic fitted by
-  least squares at every point, weighted with the biweight
-  (1 - (dt / h)^2)^2 over +-h = ``half_width_s`` (4 ms); a centred fit does
-  not shift the signal in time, and its smooth weights keep the estimate
-  smooth from one point to the next (:func:`local_acceleration`). The
-  positions are taken at the times of the AS5311's internal samples (the
-  analysis finds that clock's phase) and fitted where they are, on a
-  uniform grid of centres: late reads leave holes, and a window that
-  spans a hole longer than ``max_gap_s`` or is too thin on one side gives
-  no value;
-- the same smoothing for the force (``match_force``): a local fit returns
-  the true acceleration smoothed with a known bump, the second integral of
-  its weights (:func:`_acceleration_kernel`); the force samples are smoothed
-  with the same bump, so that the two smoothed signals obey F = m (y'' + g)
-  exactly, whatever the smoothing does to a fast-changing force (without
-  it a strongly damped contact came out 25 to 55 us off, noise-free);
-- the fit: for each candidate lag the smoothed force at its samples is
-  compared with ``mass * a(t - lag) + offset`` by linear least squares in
-  mass and offset (they take up a foot's weight and hip mass, a force
-  channel's gain and zero error); the lag of least residual comes from a
-  grid of one position period (125 us) over +-``max_lag_s`` (5 ms), a grid
-  ten times finer around its best point and a parabola through the best
-  three. The mass is fitted (``fit_mass``): held at the condition's mass,
-  the 15 g foot of the simulator (the fitted mass is the hip's, 0.393 kg of
-  0.408) put the lag 200 to 900 us off. The fitted mass is reported, and a
-  mass off the condition's by more than ``mass_tolerance`` refuses the fit;
-- what the model does not describe is left out: the first
-  ``half_width_s`` + ``skip_s`` after the first contact sample (the
-  smoothing must not reach back across touch-down's step) and the last
-  ``half_width_s`` + 1 ms before lift-off; samples below
-  ``min_force_fraction`` of the peak; the neighbourhood (+-h + 1 ms) of a
-  step in the force (a damper's cable going slack or friction reversing at
-  mid-stance, a knee that sticks: a step between 1 kHz samples cannot be
-  smoothed like the acceleration is; found from the force's third
-  differences); then, from the residuals of a first fit, samples beyond
-  ``outlier_sigmas`` robust standard deviations, and a foot's ringing at
-  the start (every sample before the first run of five good ones); the fit
-  is repeated without them (up to four times). Only the first
-  ``max_fit_s`` of a contact is used (a contact at rest adds nothing);
-- how well it is determined: the standard error of the lag from the
-  least-squares covariance in (lag, offset, mass), widened by the
-  residuals' correlation (:func:`_lag_std`).
-
-A fit is refused (``LagFit.ok`` False, ``LagFit.reason`` says why) when the
-contact leaves fewer than ``min_samples`` force samples, the standard error
-exceeds ``max_std_s``, the best lag lies on the edge of the search range,
-the fitted mass is off, or the model leaves more than ``max_rms_fraction``
-of the force's variation unexplained. Slow drops are refused (their force
-changes over seconds: no lag in it), so are short or weak contacts.
-
-Measured (README.md, "The lag of the force stamps"; tests/test_alignment.py,
-bench/sim_accuracy.py --only alignment): on simulated free drops with the
-15 g foot the applied lag is within 40 us of the true one for spring-only,
-diaphragm and hydraulic_1214H legs (the latter 20 to 35 us late: the foot
-sinking into its pad is not in the model); hydraulic_1210M's first contacts
-are refused (its force hardly changes; it matters least there).
-
-:class:`LagTracker` keeps the accepted lags of recent contacts, and the
-analysis applies their median (AnalysisSettings.force_lag_history, 5).
-
-Everything here is a function of the samples given (stamps and values),
-never of batch boundaries or arrival times, so the live node and the offline
-command get the same lag and the same energies. Plain numpy, no ROS.
+A function of the samples given, never of batch boundaries, so the live
+node and the offline command get the same lag. Plain numpy, no ROS.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
+from legdrop_analysis.local_fit import (
+    Acceleration,
+    AlignmentError,
+    acceleration_grid,
+    local_acceleration,
+    smoothed_force,
+)
+
+__all__ = [
+    "ALIGNMENT_MODES",
+    "AlignmentError",
+    "LagFit",
+    "LagFitSettings",
+    "LagTracker",
+    "estimate_force_lag",
+    "local_acceleration",
+]
+
 G = 9.81
 
 #: What the lag alignment can do (AnalysisSettings.force_alignment).
 #: ("none", not "off": a ROS parameter or YAML file reads off as false.)
 ALIGNMENT_MODES = ("fit", "fixed", "none")
-
-
-class AlignmentError(ValueError):
-    """Input the lag fit cannot use (the message says what was wrong)."""
 
 
 @dataclass(frozen=True)
@@ -199,122 +145,6 @@ def _refused(reason: str, n: int = 0, **known: float) -> LagFit:
     return LagFit(n_samples=n, ok=False, reason=reason, **values)
 
 
-@dataclass(frozen=True)
-class _Acceleration:
-    """An acceleration on a uniform time grid (NaN where it is not known)."""
-
-    t0: float
-    dt: float
-    values: np.ndarray
-    times: np.ndarray
-
-    def at(self, t: np.ndarray) -> np.ndarray:
-        """Linear interpolation at times ``t`` (NaN outside or next to a gap)."""
-        return np.interp(t, self.times, self.values, left=np.nan, right=np.nan)
-
-    def at_steps(self, t: np.ndarray, steps: np.ndarray) -> np.ndarray:
-        """``at(t - step * dt)`` for each integer step (rows) and time (columns),
-        by indexing: the shifts keep each time's place between grid points."""
-        x = (t - self.t0) / self.dt
-        m = np.floor(x).astype(np.intp)
-        frac = x - m
-        idx = m[None, :] - steps[:, None]
-        last = len(self.values) - 1
-        inside = (idx >= 0) & (idx < last)
-        idx = np.clip(idx, 0, last - 1)
-        v0 = self.values[idx]
-        out = v0 + frac[None, :] * (self.values[idx + 1] - v0)
-        out[~inside] = np.nan
-        return out
-
-    def known(self, t0: np.ndarray, t1: np.ndarray) -> np.ndarray:
-        """True where the acceleration is known over all of [t0, t1]."""
-        nan = np.concatenate(([0], np.cumsum(np.isnan(self.values))))
-        lo = np.floor((t0 - self.t0) / self.dt).astype(np.intp)
-        hi = np.ceil((t1 - self.t0) / self.dt).astype(np.intp)
-        inside = (lo >= 0) & (hi <= len(self.values) - 1)
-        lo = np.clip(lo, 0, len(self.values) - 1)
-        hi = np.clip(hi, 0, len(self.values) - 1)
-        return inside & (nan[hi + 1] - nan[lo] == 0)
-
-
-def _acceleration(
-    t: np.ndarray, y: np.ndarray, half_width_s: float, degree: int, max_gap_s: float = 1e-3
-) -> _Acceleration | None:
-    """See :func:`local_acceleration`; None when there are too few samples."""
-    n = len(t)
-    if n < degree + 3:
-        return None
-    spacing = float(t[-1] - t[0]) / (n - 1)
-    if not spacing > 0 or np.any(np.diff(t) <= 0):
-        raise AlignmentError("position stamps do not increase")
-    # A grid of about the samples' mean spacing, rounded to 10 ns.
-    spacing = round(spacing, 8)
-    h = half_width_s
-    count = math.floor((t[-1] - t[0] - 2 * h) / spacing) + 1
-    if count < 2:
-        return None
-    centre = t[0] + h + np.arange(count) * spacing
-    # The samples within +-h of each grid point (a ragged window, padded).
-    lo = np.searchsorted(t, centre - h, side="right")
-    hi = np.searchsorted(t, centre + h, side="left")
-    width = int((hi - lo).max())
-    idx = lo[:, None] + np.arange(width)[None, :]
-    inside = idx < hi[:, None]
-    idx = np.minimum(idx, n - 1)
-    u = (t[idx] - centre[:, None]) / h
-    w = np.where(inside, (1.0 - u * u) ** 2, 0.0)
-    powers = u[..., None] ** np.arange(degree + 1)  # (grid, width, degree + 1)
-    wp = powers * w[..., None]
-    ata = np.einsum("gki,gkj->gij", wp, powers)
-    aty = np.einsum("gki,gk->gi", wp, y[idx] - y[lo][:, None])
-    # Known where both halves of the window hold samples, the window's
-    # weight is at least half that of evenly spread samples, and no gap
-    # inside it is longer than max_gap_s.
-    gaps = np.diff(t) > max(2.5 * spacing, max_gap_s)
-    gap_count = np.concatenate(([0], np.cumsum(gaps)))
-    has_gap = gap_count[np.maximum(hi - 1, lo)] - gap_count[lo] > 0
-    expected = (16.0 / 15.0) * h / spacing
-    left = np.where(inside & (u < 0), w, 0.0).sum(axis=1)
-    right = np.where(inside & (u > 0), w, 0.0).sum(axis=1)
-    ok = (~has_gap) & (left >= 0.25 * expected) & (right >= 0.25 * expected)
-    acc = np.full(count, np.nan)
-    if ok.any():
-        coef = np.linalg.solve(ata[ok], aty[ok][..., None])[..., 0]
-        acc[ok] = 2.0 * coef[:, 2] / (h * h)
-    return _Acceleration(float(centre[0]), spacing, acc, centre)
-
-
-def local_acceleration(
-    t: np.ndarray, y: np.ndarray, half_width_s: float, degree: int = 2, max_gap_s: float = 1e-3
-) -> tuple[np.ndarray, np.ndarray]:
-    """Second derivative of ``y(t)`` from local polynomials.
-
-    At every point of a uniform grid of the samples' mean spacing, a
-    polynomial of ``degree`` is fitted by weighted least squares to the
-    samples within +-``half_width_s`` where they are (the AS5311's internal
-    samples are 96 or 192 us apart, and late reads leave holes), with the
-    biweight (1 - (dt / half_width_s)^2)^2. The weights fall smoothly to 0 at
-    the window's edges, so the estimate moves smoothly from one point to the
-    next (a hard-edged window jumps each time a sample enters or leaves). A
-    centred fit is unbiased for any motion of degree up to ``degree`` (and
-    ``degree`` + 1 when even) and does not shift the signal in time. A grid
-    point whose window reaches past the samples or over a gap longer than
-    2.5 mean spacings and ``max_gap_s`` (lost, late or flagged reads), or
-    holds less than a quarter of the weight evenly spread samples would
-    give on either side, gets none. Returns (times, accelerations) of the
-    grid points that got one; ``t`` must increase.
-    """
-    acc = _acceleration(
-        np.asarray(t, dtype=np.float64), np.asarray(y, dtype=np.float64), half_width_s, degree,
-        max_gap_s,
-    )  # fmt: skip
-    if acc is None:
-        return np.empty(0), np.empty(0)
-    good = np.isfinite(acc.values)
-    return acc.times[good], acc.values[good]
-
-
 def _fit_at(
     a: np.ndarray, f: np.ndarray, mass_kg: float, fit_mass: bool
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -351,7 +181,7 @@ class _Search:
 def _search(
     tf: np.ndarray,
     ff: np.ndarray,
-    acc: _Acceleration,
+    acc: Acceleration,
     *,
     mass_kg: float,
     s: LagFitSettings,
@@ -416,46 +246,6 @@ def _outliers(r: np.ndarray, t: np.ndarray, t_first: float, s: LagFitSettings) -
         if len(settled) and t[settled[0]] <= t_first + s.ring_s:
             bad[: settled[0]] = True
     return bad
-
-
-@functools.lru_cache(maxsize=8)
-def _acceleration_kernel(degree: int, points: int = 2001) -> tuple[np.ndarray, np.ndarray]:
-    """The smoothing that :func:`local_acceleration` applies to the true
-    acceleration, as a function of u = dt / half_width on [-1, 1].
-
-    The local polynomial's second derivative is a weighted sum of positions,
-    y''_est(t) = integral g(u) y(t + u h) du, with g of zero mean and zero
-    first moment; integrated by parts twice this is integral G(u) y''(t + u h)
-    du with G the second integral of g: a smooth bump on [-1, 1] whose area
-    is 1. Returns (u, G(u)) on a fine grid."""
-    u = np.linspace(-1.0, 1.0, points)
-    w = (1.0 - u * u) ** 2
-    powers = u[:, None] ** np.arange(degree + 1)
-    du = u[1] - u[0]
-    moments = (powers * w[:, None]).T @ powers * du
-    g = 2.0 * np.linalg.solve(moments, (powers * w[:, None]).T)[2]
-    first = np.concatenate(([0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * du)))
-    second = np.concatenate(([0.0], np.cumsum(0.5 * (first[1:] + first[:-1]) * du)))
-    return u, second
-
-
-def _smoothed_force(
-    tf: np.ndarray, ff: np.ndarray, centres: np.ndarray, half_width_s: float, degree: int
-) -> np.ndarray:
-    """The force at the samples ``centres`` (indices into tf) smoothed as the
-    position's acceleration is (:func:`_acceleration_kernel`): the weights of
-    the neighbours within +-half_width_s, normalised to a sum of 1, so that
-    the model F = m (y'' + g) holds between the two smoothed signals exactly
-    as between the raw ones (a smooth bump summed at 1 ms steps integrates a
-    smooth force to far below its noise)."""
-    u, kernel = _acceleration_kernel(degree)
-    span = (math.ceil(half_width_s / float(np.median(np.diff(tf))))) + 1
-    idx = centres[:, None] + np.arange(-span, span + 1)[None, :]
-    inside = (idx >= 0) & (idx < len(tf))
-    idx = np.clip(idx, 0, len(tf) - 1)
-    x = (tf[idx] - tf[centres][:, None]) / half_width_s
-    weight = np.interp(x, u, kernel, left=0.0, right=0.0) * inside
-    return np.einsum("ck,ck->c", weight, ff[idx]) / weight.sum(axis=1)
 
 
 def _force_steps(t: np.ndarray, f: np.ndarray, sigmas: float, noise_floor: float) -> np.ndarray:
@@ -545,8 +335,8 @@ def _estimate(
     near = (te >= t_first - reach) & (te <= t_end + reach)
     tfit, ffit = tf[sel], ff[sel]
     if s.match_force and len(tfit):
-        ffit = _smoothed_force(tf, ff, np.flatnonzero(sel), s.half_width_s, s.degree)
-    acc = _acceleration(te[near], ye[near], s.half_width_s, s.degree, s.max_gap_s)
+        ffit = smoothed_force(tf, ff, np.flatnonzero(sel), s.half_width_s, s.degree)
+    acc = acceleration_grid(te[near], ye[near], s.half_width_s, s.degree, s.max_gap_s)
     if acc is None:
         raise _Refused("too few position samples in the contact", len(tfit))
     # Only force samples whose acceleration is known at every lag searched
