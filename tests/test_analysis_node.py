@@ -141,7 +141,8 @@ def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_n
         player.play(executor)
         player.play(executor)  # the replay loops: stamps jump back
         deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and (len(drops) < 8 or not diagnostics):
+        # (each work loop follows its drop message: wait for the loops too)
+        while time.monotonic() < deadline and (len(drops) < 8 or len(loops) < 8 or not diagnostics):
             executor.spin_once(timeout_sec=0.05)
     finally:
         executor.remove_node(feeder)
