@@ -18,8 +18,9 @@ mass (not from any integral of the code under test):
 
 A sequence (:func:`drop_sequence`) holds the leg at rest above the plate,
 drops it, lets it bounce ballistically, catches it at the apex of a chosen
-bounce (a hand), and repeats. Sensor models: encoder reads at 8 kHz that return the AS5311's latest
-internal sample (10.4 kHz), with Gaussian noise and the chip's quantisation;
+bounce (a hand), and repeats. Sensor models: encoder reads at 8 kHz that
+return the latest sample of an internal clock (10.4 kHz by default; any rate,
+a drifting one, or none), with Gaussian noise and the chip's quantisation;
 force samples at 1 kHz with noise and an ADC step; stamps are
 t0 + index / rate with a phase offset per stream.
 """
@@ -301,9 +302,12 @@ class Sensors:
     force_phase_s: float = 0.0
     stamp0: float = 1.7e9
     #: The AS5311's internal sampling: a read returns the latest internal
-    #: sample (0 = reads are instantaneous); its clock's phase.
+    #: sample (0 = reads are instantaneous); its clock's phase, and a steady
+    #: drift of its rate (an oscillator warming up: relative change per
+    #: second, so 1e-6 is 1 ppm a second).
     encoder_internal_rate_hz: float = 10.4e3
     encoder_internal_phase_s: float = 0.37e-4
+    encoder_internal_drift_per_s: float = 0.0
 
 
 def sample(seq: Sequence, sensors: Sensors, rng: np.random.Generator | None = None):
@@ -326,9 +330,7 @@ def sample(seq: Sequence, sensors: Sensors, rng: np.random.Generator | None = No
         t_true = first + phase + index / rate
         t_value = t_true
         if which == 0 and sensors.encoder_internal_rate_hz:
-            period = 1.0 / sensors.encoder_internal_rate_hz
-            p0 = first + sensors.encoder_internal_phase_s
-            t_value = np.maximum(p0 + np.floor((t_true - p0) / period) * period, first)
+            t_value = np.maximum(internal_sample_times(t_true - first, sensors) + first, first)
         y, f = seq.evaluate(t_value)
         value = y if which == 0 else f
         if noise:
@@ -342,6 +344,21 @@ def sample(seq: Sequence, sensors: Sensors, rng: np.random.Generator | None = No
         table[:, 3] = 0.0
         tables.append(table)
     return tables[0], tables[1]
+
+
+def internal_sample_times(t: np.ndarray, sensors: Sensors) -> np.ndarray:
+    """The encoder's internal sample each read at ``t`` (s from the start)
+    returns: the latest one not after it. The clock's rate is
+    r0 (1 + d t), so its count of samples is r0 (t + d t^2 / 2) from the
+    phase on; a sample's time solves that for a whole count."""
+    r0 = sensors.encoder_internal_rate_hz
+    d = sensors.encoder_internal_drift_per_s
+    phase = sensors.encoder_internal_phase_s
+    u = np.asarray(t, dtype=np.float64) - phase
+    k = np.floor(r0 * (u + 0.5 * d * u * u))
+    # the root of r0 d / 2 s^2 + r0 s - k = 0 near k / r0, written to stay
+    # exact as d goes to 0
+    return phase + 2.0 * k / (r0 + np.sqrt(r0 * r0 + 2.0 * r0 * d * k))
 
 
 def batches(table: np.ndarray, rate: float, period_s: float = 0.01) -> list[np.ndarray]:

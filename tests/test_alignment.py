@@ -8,17 +8,19 @@ of the drop without it.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from analytic_drops import Leg, Sensors, drop_sequence, feed, sample, slow_press_sequence
 
 from legdrop_analysis.alignment import (
     AlignmentError,
-    LagTracker,
     estimate_force_lag,
     local_acceleration,
 )
 from legdrop_analysis.analysis_node import settings_from_parameters
+from legdrop_analysis.lag_pool import LagPool
 from legdrop_analysis.segmentation import AnalysisSettings, DropAnalyser, SettingsError
 from legdrop_daq.contract import STAMP, VALUE
 from legdrop_sim.campaign import simulate_campaign
@@ -121,24 +123,48 @@ def test_a_slow_press_is_refused():
     assert fit.reason
 
 
-def test_the_tracker_takes_the_median_of_its_history():
-    tracker = LagTracker(3)
-    assert tracker.value is None
+def test_the_pool_weights_fits_by_their_errors_and_leaves_refusals_out():
+    pool = LagPool()
+    assert pool.estimate() is None
     empty = np.zeros(0)
     refused = estimate_force_lag(empty, empty, empty, empty, t_first=0, t_last=0, mass_kg=0.4)
-    tracker.add(refused)  # no force sample
-    assert tracker.value is None and tracker.refused == 1
-    for lag in (100e-6, 900e-6, 200e-6, 300e-6):
-        tracker.add(_accepted(lag))
-    assert tracker.value == pytest.approx(300e-6)  # median of 900, 200, 300
-    with pytest.raises(AlignmentError):
-        LagTracker(0)
+    pool.add(refused)  # no force sample
+    assert pool.estimate() is None and pool.refused == 1
+    pool.add(_accepted(100e-6, 10e-6))
+    pool.add(_accepted(130e-6, 20e-6))
+    got = pool.estimate()
+    # inverse-variance weights 1/100 and 1/400 us^-2: a mean of
+    # (100 * 4 + 130) / 5 = 106 us, off the two by 6 and 24 us, so
+    # chi2 = (6 / 10)^2 + (24 / 20)^2 = 1.8 for one degree of freedom; the
+    # excess over 1 is a spread tau^2 = 0.8 / (w1 + w2 - (w1^2 + w2^2) / (w1 + w2)),
+    # and the weights become 1 / (s^2 + tau^2)
+    w1, w2 = 1 / 10e-6**2, 1 / 20e-6**2
+    tau2 = 0.8 / (w1 + w2 - (w1 * w1 + w2 * w2) / (w1 + w2))
+    v1, v2 = 1 / (10e-6**2 + tau2), 1 / (20e-6**2 + tau2)
+    assert got.chi2_per_dof == pytest.approx(1.8)
+    assert got.spread_s == pytest.approx(math.sqrt(tau2))
+    assert got.lag_s == pytest.approx((100e-6 * v1 + 130e-6 * v2) / (v1 + v2))
+    assert got.standard_error_s == pytest.approx(1 / math.sqrt(v1 + v2))
+    assert got.std_s == pytest.approx(math.hypot(got.standard_error_s, got.spread_s))
+    assert got.fits == 2 and got.left_out == 0
 
 
-def _accepted(lag: float):
+def test_the_pool_leaves_out_a_fit_far_outside_the_rest():
+    pool = LagPool()
+    for lag in (100e-6, 104e-6, 98e-6, 102e-6, 101e-6):
+        pool.add(_accepted(lag, 5e-6))
+    pool.add(_accepted(900e-6, 5e-6))
+    got = pool.estimate()
+    assert got.left_out == 1 and got.fits == 5
+    assert got.lag_s == pytest.approx(101e-6, abs=1e-6)
+    # the last two only, as force_lag_history = 2 asks
+    assert pool.estimate(last=2).fits + pool.estimate(last=2).left_out == 2
+
+
+def _accepted(lag: float, std: float = 1e-5):
     from legdrop_analysis.alignment import LagFit
 
-    return LagFit(lag, 1e-5, 0.4, 4.0, 0.05, 50, True)
+    return LagFit(lag, std, 0.4, 4.0, 0.05, 50, True)
 
 
 # -- in the analysis -------------------------------------------------------------
@@ -175,7 +201,7 @@ def test_fit_takes_out_a_lag_of_the_force_stamps(setup):
     np.testing.assert_allclose(own, lag, atol=100e-6)
     np.testing.assert_allclose(e_aligned, e_ref, rtol=0.03)
     assert abs(np.mean(e_aligned / e_ref - 1)) < 0.01
-    assert all(r.figures["force_lag_from"].startswith("median of") for r in aligned)
+    assert all(r.figures["force_lag_from"].startswith("fit: ") for r in aligned)
 
 
 def test_fixed_moves_every_force_stamp_by_the_lag_given():
@@ -239,7 +265,7 @@ def test_bad_alignment_settings_are_named():
     with pytest.raises(SettingsError, match="force_lag_s"):
         AnalysisSettings(force_lag_s=0.5)
     with pytest.raises(SettingsError, match="force_lag_history"):
-        AnalysisSettings(force_lag_history=0)
+        AnalysisSettings(force_lag_history=-1)
 
 
 def test_the_node_parameters_reach_the_settings():
@@ -264,8 +290,14 @@ def test_the_lag_reaches_the_drop_message_and_reads_back():
     (result,) = _analysed(encoder, _lagged(force, 200e-6), setup="hydraulic_1214H",
                           force_alignment="fit")  # fmt: skip
     back = figures_of(drop_status(result))
-    for key in ("force_lag_s", "force_lag_fit_s", "force_lag_fit_std_s", "force_lag_fit_mass_kg"):
+    for key in (
+        "force_lag_s", "force_lag_std_s", "force_lag_fit_s", "force_lag_fit_std_s",
+        "force_lag_fit_mass_kg", "encoder_internal_rate_hz", "encoder_clock_phase_std_s",
+    ):  # fmt: skip
         assert back[key] == result.figures[key]
-    assert back["force_lag_from"] == "median of 1 fit(s)"
+    assert back["force_lag_from"] == "fit: 1 contact(s) pooled"
+    assert back["encoder_clock_from"] == result.figures["encoder_clock_from"]
+    # one contact: the pooled lag is its own fit, with its standard error
+    assert back["force_lag_std_s"] == result.figures["force_lag_fit_std_s"]
     assert back["force_lag_fit_refused"] is None
     assert result.as_dict()["force_lag_s"] == result.figures["force_lag_s"]

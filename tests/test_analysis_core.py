@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from analytic_drops import (
@@ -312,7 +314,12 @@ def test_chatter_is_not_a_contact_and_a_dip_does_not_split_one():
     results = feed(analyser, encoder, force)
     assert len(results) == 1
     assert analyser.chatter == 1
-    assert results[0].figures["t_touch_down_s"] - STAMP0 == pytest.approx(truth.t_td, abs=3e-5)
+    # (the positions are timed to within the encoder clock's phase: up to
+    # sqrt(3) of its standard uncertainty)
+    clock = math.sqrt(3) * results[0].figures["encoder_clock_phase_std_s"]
+    assert results[0].figures["t_touch_down_s"] - STAMP0 == pytest.approx(
+        truth.t_td, abs=3e-5 + clock
+    )
 
 
 def test_no_lift_off_reports_the_loading_work_and_no_loop_area():

@@ -195,7 +195,12 @@ def test_the_fit_does_not_depend_on_the_filter_spans(campaign):
     # the fit takes raw samples: the study's spans (35 / 200) change the loop,
     # not the rate
     analyser = DropAnalyser(
-        AnalysisSettings(encoder_span=35, force_span=200, damper_setups=(DAMPER_SETUP,))
+        AnalysisSettings(
+            encoder_span=35,
+            force_span=200,
+            damper_setups=(DAMPER_SETUP,),
+            encoder_internal_rate_hz=10400.0,  # as the comparison below
+        )
     )
     analyser.set_condition(campaign.condition)
     results = feed(analyser, campaign.encoder_table(STAMP0), campaign.force_table(STAMP0))

@@ -15,7 +15,7 @@ with mass and offset free; touch-down, lift-off, force steps and outliers
 are left out, and the standard error comes from the fit's covariance
 widened by the residuals' correlation. A contact that cannot tell its lag
 (slow, short, weak, not following the model) is refused with the reason.
-:class:`LagTracker` keeps the accepted lags of recent contacts.
+:mod:`legdrop_analysis.lag_pool` pools the contacts' fits into one lag.
 
 A function of the samples given, never of batch boundaries, so the live
 node and the offline command get the same lag. Plain numpy, no ROS.
@@ -24,7 +24,6 @@ node and the offline command get the same lag. Plain numpy, no ROS.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,7 +41,6 @@ __all__ = [
     "AlignmentError",
     "LagFit",
     "LagFitSettings",
-    "LagTracker",
     "estimate_force_lag",
     "local_acceleration",
 ]
@@ -443,39 +441,3 @@ def _lag_std(jac: np.ndarray, r: np.ndarray) -> float:
                 break
             inflation += 2.0 * rho
     return math.sqrt(var * inflation) if var >= 0 else math.inf
-
-
-class LagTracker:
-    """A robust running estimate of the lag: the median of the last
-    ``history`` accepted per-contact lags (see the module doc)."""
-
-    def __init__(self, history: int = 1) -> None:
-        if isinstance(history, bool) or not (isinstance(history, int) and history >= 1):
-            raise AlignmentError(f"history must be a whole number >= 1, got {history!r}")
-        self.history = history
-        self._lags: deque[float] = deque(maxlen=history)
-        self.accepted = 0
-        self.refused = 0
-
-    def add(self, fit: LagFit) -> None:
-        if fit.ok:
-            self._lags.append(fit.lag_s)
-            self.accepted += 1
-        else:
-            self.refused += 1
-
-    @property
-    def value(self) -> float | None:
-        """The running lag, None before any contact gave one."""
-        return float(np.median(self._lags)) if self._lags else None
-
-    @property
-    def count(self) -> int:
-        return len(self._lags)
-
-    def resized(self, history: int) -> LagTracker:
-        """A tracker of another length holding the latest of these lags."""
-        other = LagTracker(history)
-        other._lags.extend(self._lags)
-        other.accepted, other.refused = self.accepted, self.refused
-        return other

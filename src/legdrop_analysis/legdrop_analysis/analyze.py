@@ -37,6 +37,9 @@ from legdrop_analysis.segmentation import AnalysisSettings, SettingsError
 PROG = "legdrop-analyze"
 
 
+_DEFAULTS = AnalysisSettings()
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 bag folders or files")
@@ -54,17 +57,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--encoder-internal-rate-hz",
-        type=float,
-        help="AS5311 internal sampling rate (default 10400; 0 = reads are instantaneous)",
+        metavar="auto|HZ",
+        help="the encoder's internal sample-and-hold: auto (default: found in the data),"
+        " a rate in Hz (forced) or 0 (none)",
     )
     p.add_argument(
         "--force-alignment",
         choices=ALIGNMENT_MODES,
-        default="none",
-        help="force stamps against position: off, fixed (--force-lag-s) or fit (README)",
+        default=_DEFAULTS.force_alignment,
+        help="force stamps against position: none, fixed (--force-lag-s) or fit"
+        f" (default {_DEFAULTS.force_alignment})",
     )
     p.add_argument(
-        "--force-lag-s", type=float, default=0.0, help="lag of the force stamps, s (default 0)"
+        "--force-lag-s",
+        type=float,
+        default=0.0,
+        help="lag of the force stamps, s (fixed; with fit, until a contact is fitted)",
     )
     p.add_argument("--setup", default="", help="setup label for every drop (default: condition)")
     p.add_argument("--orifice", default="", help="orifice for every drop (default: condition)")

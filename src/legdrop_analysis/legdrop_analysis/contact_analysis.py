@@ -61,8 +61,9 @@ class ContactSamples:
 class TouchDown:
     """Touch-down: time (s), hip height (m) and velocity (m/s, up > 0) there,
     RMS of the onset fit (m, NaN from the force alone), where it came from
-    ("position", "force rise", ...), and the force's right limit there (N)
-    when it is known (None: from the samples)."""
+    ("position", "force rise", ...), the force's right limit there (N) when
+    it is known (None: from the samples), and the time's standard
+    uncertainty (s) on the positions' time base."""
 
     t: float
     y: float
@@ -70,6 +71,7 @@ class TouchDown:
     rms_m: float
     source: str
     force_start: float | None
+    t_std_s: float = math.nan
 
 
 def locate_touch_down(
@@ -94,10 +96,17 @@ def locate_touch_down(
             if not math.isfinite(contact.t_before)
             else 0.5 * (contact.t_before + contact.t_start)
         )
-        y_td, v_td = interp_with_slope(te, ye, t_td)
-        return TouchDown(t_td, y_td, v_td, math.nan, "force", None)
+        try:
+            y_td, v_td = interp_with_slope(te, ye, t_td)
+        except WorkLoopError as no_position:
+            warnings.append(str(no_position))
+            y_td = v_td = math.nan
+        bracket = contact.t_start - contact.t_before
+        std = bracket / math.sqrt(12) if math.isfinite(bracket) else math.nan
+        return TouchDown(t_td, y_td, v_td, math.nan, "force", None, std)
     source = "position"
     f_start: float | None = None
+    t_std = onset.t_std_s
     first = tf >= contact.t_start
     t_rise = force_rise_start(tf[first], ff[first], contact.t_before)
     # A force that steps at touch-down steps the hip's acceleration by
@@ -131,6 +140,7 @@ def locate_touch_down(
         # plain trapezoid over the samples; README.md, known limits).
         t_new, f_start = min(onset.t, contact.t_before), 0.0
         source = "impact pulse"
+        t_std = (contact.t_start - contact.t_before) / math.sqrt(12)
     else:
         # The force cannot be negative in contact: touch-down is not
         # before the zero of the line through the first force samples.
@@ -145,6 +155,7 @@ def locate_touch_down(
         rms_m=onset.rms_m,
         source=source,
         force_start=f_start,
+        t_std_s=t_std,
     )
 
 
@@ -163,6 +174,23 @@ def locate_lift_off(w: ContactSamples, s: AnalysisSettings, warnings: list[str])
     else:
         warnings.append("the data ended during the contact")
     return contact.t_release
+
+
+def lift_off_std(w: ContactSamples, t_end: float, force_noise_n: float) -> float:
+    """Standard uncertainty (s) of a lift-off found at the zero of the line
+    through the last three contact force samples, with force noise
+    ``force_noise_n`` (N RMS): the line's error at its zero over its slope."""
+    contact, tf, ff = w.contact, w.tf, w.ff
+    inside = np.flatnonzero((tf >= contact.t_start) & (tf <= contact.t_last))[-3:]
+    if contact.kind != "lift_off" or len(inside) < 2 or not math.isfinite(force_noise_n):
+        return math.nan
+    x = tf[inside] - t_end
+    slope, _ = np.polyfit(x, ff[inside], 1)
+    sxx = float(((x - x.mean()) ** 2).sum())
+    if slope >= 0 or sxx <= 0:
+        return math.nan
+    spread = force_noise_n * math.sqrt(1 / len(x) + x.mean() ** 2 / sxx)
+    return float(spread / -slope)
 
 
 def lift_off_from_position(

@@ -55,22 +55,61 @@ FIGURE_KEYS = (
     "force_flagged",
     "encoder_span",
     "force_span",
+    "encoder_internal_rate_hz",
+    "encoder_internal_rate_std_hz",
+    "encoder_clock_from",
+    "encoder_clock_phase_s",
+    "encoder_clock_phase_std_s",
     "force_lag_s",
+    "force_lag_std_s",
     "force_lag_from",
     "force_lag_fit_s",
     "force_lag_fit_std_s",
     "force_lag_fit_mass_kg",
     "force_lag_fit_refused",
+    "force_noise_n",
+    "encoder_noise_rest_m",
 )
+
+
+@dataclass(frozen=True)
+class UncertaintyInputs:
+    """What one contact's energies are uncertain by: the standard
+    uncertainties of the timing used (seconds; the encoder clock's rate in
+    Hz) and the noise measured in the recording. NaN where not known.
+
+    - encoder_time_std_s: of a position's sample time from the encoder's
+      clock (its phase; half a period's uniform spread when the phase is
+      unknown; 0 without a sample-and-hold);
+    - encoder_rate_std_hz: of the clock's rate;
+    - force_lag_std_s: of the lag the force stamps were moved by (NaN for
+      "none" and "fixed": not assessed);
+    - touch_down_std_s, lift_off_std_s: of the two times, from their fits;
+    - force_noise_n: force noise RMS in the flight before the contact;
+    - encoder_noise_rest_m: encoder noise RMS where the leg held still in
+      that flight; encoder_noise_motion_m: in the motion the clock was
+      measured on.
+    """
+
+    encoder_time_std_s: float = math.nan
+    encoder_rate_std_hz: float = math.nan
+    force_lag_std_s: float = math.nan
+    touch_down_std_s: float = math.nan
+    lift_off_std_s: float = math.nan
+    force_noise_n: float = math.nan
+    encoder_noise_rest_m: float = math.nan
+    encoder_noise_motion_m: float = math.nan
 
 
 @dataclass
 class DropResult:
-    """One contact: its figures, its work loop, its warnings."""
+    """One contact: its figures, its work loop, its warnings, and the inputs
+    of its energies' uncertainty."""
 
     figures: dict[str, Any]
     loop: WorkLoop | None
     warnings: list[str] = field(default_factory=list)
+    inputs: UncertaintyInputs = field(default_factory=UncertaintyInputs)
 
     @property
     def level(self) -> int:

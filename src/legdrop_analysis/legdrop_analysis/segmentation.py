@@ -24,26 +24,30 @@ from dataclasses import replace
 
 import numpy as np
 
-from legdrop_analysis.alignment import AlignmentError, LagFit, LagTracker, estimate_force_lag
+from legdrop_analysis.clock_tracker import ClockEstimate
 from legdrop_analysis.contact_analysis import (
     ContactSamples,
     bounce_number,
     contact_figures,
     drop_mode,
     lift_off_from_position,
+    lift_off_std,
     locate_lift_off,
     locate_touch_down,
     loss_warnings,
 )
 from legdrop_analysis.contact_scan import Contact, ContactScanner
-from legdrop_analysis.drop_result import FIGURE_KEYS, OK, WARN, DropResult, plain_value
+from legdrop_analysis.drop_result import (
+    FIGURE_KEYS,
+    OK,
+    WARN,
+    DropResult,
+    UncertaintyInputs,
+    plain_value,
+)
+from legdrop_analysis.sensor_timing import ForceLag, SensorTiming
 from legdrop_analysis.settings import AnalysisSettings, SettingsError
 from legdrop_analysis.stream_assembly import SampleSeries
-from legdrop_analysis.touch_down import (
-    OnsetError,
-    estimate_internal_phase,
-    internal_sample_times,
-)
 from legdrop_analysis.work_loop import G, WorkLoop, WorkLoopError, compute_work_loop
 from legdrop_daq.contract import ENCODER, FORCE, INDEX, STAMP, Condition
 
@@ -81,7 +85,7 @@ class DropAnalyser:
         self.scanner = ContactScanner(self.settings)
         self._previous: DropResult | None = None
         self._drop_index = 0
-        self.lags = LagTracker(self.settings.force_lag_history)
+        self.timing = SensorTiming(self.settings)
 
     @property
     def chatter(self) -> int:
@@ -98,7 +102,10 @@ class DropAnalyser:
         self._drop_index = index  # drop numbers go on counting
 
     def update_settings(self, settings: AnalysisSettings) -> None:
-        """New settings apply to the contacts analysed from now on."""
+        """New settings apply to the contacts analysed from now on (a new
+        encoder_internal_rate_hz starts the clock's estimate afresh)."""
+        if settings.encoder_internal_rate_hz != self.settings.encoder_internal_rate_hz:
+            self.timing = SensorTiming(settings)
         self.settings = settings
         self.scanner.settings = settings
 
@@ -208,45 +215,53 @@ class DropAnalyser:
     def _trim(self) -> None:
         s = self.settings
         scan = self.scanner
+        # A contact needs the flight before it (the encoder clock's evidence).
         margin = s.td_search_s + s.td_flight_s + 0.05
-        keep = scan.scan_t - max(margin, s.rest_s + 0.05)
+        before = margin + s.clock_flight_s
+        keep = scan.scan_t - max(before, s.rest_s + 0.05)
         if scan.pending:
-            keep = min(keep, scan.pending[0].t_start - margin)
+            keep = min(keep, scan.pending[0].t_start - before)
         if scan.state != "flight":
-            keep = min(keep, scan.start_t - margin)
-            keep = max(keep, scan.scan_t - s.max_contact_s - margin)
+            keep = min(keep, scan.start_t - before)
+            keep = max(keep, scan.scan_t - s.max_contact_s - before)
         if math.isfinite(keep):
             self.encoder.trim(keep)
             self.force.trim(keep)
 
     def _samples(
         self, contact: Contact, mass: float, warnings: list[str]
-    ) -> tuple[ContactSamples, float, str, LagFit | None]:
-        """The contact's samples on the position's time base, and the force
-        lag applied to them (value, where it came from, this contact's fit)."""
+    ) -> tuple[ContactSamples, ClockEstimate, ForceLag]:
+        """The contact's samples on the position's time base: the positions
+        at their sample times (the encoder's clock), the force stamps moved
+        back by the force lag; the clock and the lag used."""
         s = self.settings
         lo_edge = max(contact.t_start - s.td_search_s, contact.t_floor)
         t0 = max(lo_edge - s.td_flight_s, contact.t_floor)
         t1 = contact.t_release + s.lookahead_s
         te, ye = self.encoder.window(t0, t1)
         tf, ff = self.force.window(t0, t1)
-        te = self._sample_times(te, ye, t0, lo_edge, warnings)
+        clock = self.timing.encoder_clock(self.encoder, contact, s)
+        if clock.warning:
+            warnings.append(clock.warning)
+        te = clock.sample_times(te)
         # Reads that came late, one after the other, can return one internal
         # sample twice: it is one position, at one time.
         once = np.concatenate(([True], np.diff(te) > 0))
         if not once.all():
             te, ye = te[once], ye[once]
-        lag, lag_from, lag_fit = self._force_lag(te, ye, tf, ff, contact, mass)
-        if lag:
-            tf = tf - lag
+        lag = self.timing.force_lag(te, ye, tf, ff, contact=contact, mass=mass, s=s)
+        if lag.warning:
+            warnings.append(lag.warning)
+        if lag.lag_s:
+            tf = tf - lag.lag_s
             contact = replace(
                 contact,
-                t_start=contact.t_start - lag,
-                t_before=contact.t_before - lag,
-                t_release=contact.t_release - lag,
-                t_last=contact.t_last - lag,
+                t_start=contact.t_start - lag.lag_s,
+                t_before=contact.t_before - lag.lag_s,
+                t_release=contact.t_release - lag.lag_s,
+                t_last=contact.t_last - lag.lag_s,
             )
-        return ContactSamples(te, ye, tf, ff, contact, t0, lo_edge), lag, lag_from, lag_fit
+        return ContactSamples(te, ye, tf, ff, contact, t0, lo_edge), clock, lag
 
     def _analyse(self, contact: Contact) -> DropResult:
         s = self.settings
@@ -255,7 +270,7 @@ class DropAnalyser:
         condition = contact.condition
         mass = condition.mass_kg if condition is not None else s.mass_kg
         setup = s.setup or (condition.setup if condition is not None else "")
-        w, lag, lag_from, lag_fit = self._samples(contact, mass, warnings)
+        w, clock, lag = self._samples(contact, mass, warnings)
         td = locate_touch_down(w, mass=mass, setup=setup, s=s, warnings=warnings)
         t_end = locate_lift_off(w, s, warnings)
         lifted = contact.kind == "lift_off"
@@ -302,62 +317,47 @@ class DropAnalyser:
             losses_f=losses_f,
             lifted=lifted,
         )
-        figures["force_lag_s"] = float(lag)
-        figures["force_lag_from"] = lag_from
-        if lag_fit is not None:
-            figures["force_lag_fit_s"] = plain_value(lag_fit.lag_s)
-            figures["force_lag_fit_std_s"] = plain_value(lag_fit.std_s)
-            figures["force_lag_fit_mass_kg"] = plain_value(lag_fit.mass_kg)
-            figures["force_lag_fit_refused"] = None if lag_fit.ok else lag_fit.reason
-        result = DropResult(figures=figures, loop=loop, warnings=warnings)
+        noise = self.timing.flight_noise(
+            self.encoder, self.force, *self.timing.flight_window(contact, s)
+        )
+        figures.update(_timing_figures(clock, lag))
+        figures["force_noise_n"] = plain_value(noise.force_n)
+        figures["encoder_noise_rest_m"] = plain_value(noise.encoder_rest_m)
+        segment = self.timing.clock.last
+        inputs = UncertaintyInputs(
+            encoder_time_std_s=clock.time_std_s,
+            encoder_rate_std_hz=clock.rate_std_hz if clock.hold else 0.0,
+            force_lag_std_s=lag.std_s,
+            touch_down_std_s=td.t_std_s,
+            lift_off_std_s=lift_off_std(w, t_end, noise.force_n) if lifted else math.nan,
+            force_noise_n=noise.force_n,
+            encoder_noise_rest_m=noise.encoder_rest_m,
+            encoder_noise_motion_m=segment.noise_m if segment is not None else math.nan,
+        )
+        result = DropResult(figures=figures, loop=loop, warnings=warnings, inputs=inputs)
         if loop is not None:
             self._previous = result
         if bounce == 0:
             self.drops += 1
         return result
 
-    def _force_lag(  # noqa: PLR0917 - the contact's four sample arrays
-        self,
-        te: np.ndarray,
-        ye: np.ndarray,
-        tf: np.ndarray,
-        ff: np.ndarray,
-        contact: Contact,
-        mass: float,
-    ) -> tuple[float, str, LagFit | None]:
-        """How far to move this contact's force stamps back, where that
-        came from ("none", "fixed", "median of N fit(s)"), and the contact's
-        own fit (None unless force_alignment is "fit")."""
-        s = self.settings
-        if s.force_alignment == "none":
-            return 0.0, "none", None
-        if s.force_alignment == "fixed":
-            return s.force_lag_s, "fixed", None
-        try:
-            fit = estimate_force_lag(
-                te, ye, tf, ff, t_first=contact.t_start, t_last=contact.t_last, mass_kg=mass
-            )
-        except AlignmentError as exc:
-            fit = LagFit(math.nan, math.nan, math.nan, math.nan, math.nan, 0, False, str(exc))
-        if self.lags.history != s.force_lag_history:
-            self.lags = self.lags.resized(s.force_lag_history)
-        self.lags.add(fit)
-        running = self.lags.value
-        if running is None:
-            return s.force_lag_s, "fixed", fit
-        return running, f"median of {self.lags.count} fit(s)", fit
 
-    def _sample_times(
-        self, te: np.ndarray, ye: np.ndarray, t0: float, t_flight_end: float, warnings: list[str]
-    ) -> np.ndarray:
-        """The times the positions were sampled at (see encoder_internal_rate_hz)."""
-        rate = self.settings.encoder_internal_rate_hz
-        if not rate or not len(te):
-            return te
-        flight = (te >= max(t0, t_flight_end - 0.015)) & (te < t_flight_end)
-        try:
-            phase, _ = estimate_internal_phase(te[flight], ye[flight], rate)
-        except OnsetError:
-            warnings.append("encoder's internal clock not found (no flight before the contact)")
-            return te - 0.5 / rate
-        return internal_sample_times(te, phase, rate)
+def _timing_figures(clock: ClockEstimate, lag: ForceLag) -> dict[str, object]:
+    """The figures that say which sensor timing a contact was analysed with."""
+    fit = lag.fit
+    figures: dict[str, object] = {
+        "encoder_internal_rate_hz": plain_value(clock.rate_hz) if clock.hold else None,
+        "encoder_internal_rate_std_hz": plain_value(clock.rate_std_hz) if clock.hold else None,
+        "encoder_clock_from": clock.source,
+        "encoder_clock_phase_s": plain_value(clock.phase_s) if clock.hold else None,
+        "encoder_clock_phase_std_s": plain_value(clock.time_std_s),
+        "force_lag_s": float(lag.lag_s),
+        "force_lag_std_s": plain_value(lag.std_s),
+        "force_lag_from": lag.source,
+    }
+    if fit is not None:
+        figures["force_lag_fit_s"] = plain_value(fit.lag_s)
+        figures["force_lag_fit_std_s"] = plain_value(fit.std_s)
+        figures["force_lag_fit_mass_kg"] = plain_value(fit.mass_kg)
+        figures["force_lag_fit_refused"] = None if fit.ok else fit.reason
+    return figures

@@ -14,12 +14,34 @@ from dataclasses import dataclass, replace
 
 from legdrop_analysis.alignment import ALIGNMENT_MODES
 from legdrop_analysis.filters import DEFAULT, FilterSpans
-from legdrop_daq.as5311 import INTERNAL_RATE_HZ
 from legdrop_daq.contract import DROP_MODES
 
 
 class SettingsError(ValueError):
     """An analysis setting out of range; the message names it."""
+
+
+def internal_rate(value: object) -> float | str:
+    """encoder_internal_rate_hz as the analysis takes it: "auto" or a rate
+    in Hz >= 0 (numbers and their text, e.g. from a command line or a ROS
+    parameter given as a string); SettingsError otherwise."""
+    if isinstance(value, str):
+        text = value.strip().lower()
+        if text == "auto":
+            return "auto"
+        try:
+            value = float(text)
+        except ValueError:
+            raise SettingsError(
+                f"encoder_internal_rate_hz must be 'auto' or a rate in Hz >= 0, got {value!r}"
+            ) from None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SettingsError(
+            f"encoder_internal_rate_hz must be 'auto' or a rate in Hz >= 0, got {value!r}"
+        )
+    if not (math.isfinite(value) and value >= 0):
+        raise SettingsError(f"encoder_internal_rate_hz must be >= 0, got {value!r}")
+    return float(value)
 
 
 @dataclass(frozen=True)
@@ -62,24 +84,25 @@ class AnalysisSettings:
     bounce_max_flight_s: float = 1.0
     bounce_speed_tolerance: float = 0.2
     jump_back_s: float = 1.0
-    #: The AS5311 samples internally at about 10.4 kHz and a read returns
-    #: the latest internal sample: each position is up to one internal
-    #: period older than its read's stamp. The analysis finds the phase of
-    #: that clock in the flight before each contact and puts every position
-    #: at the time of its internal sample. 0 = reads are instantaneous.
-    encoder_internal_rate_hz: float = INTERNAL_RATE_HZ
-    #: Force against position (:mod:`legdrop_analysis.alignment`): the force
-    #: stamps of a contact are moved back by its lag before anything else is
-    #: located or integrated. "none": the stamps as they come; "fixed": every
-    #: contact by ``force_lag_s``; "fit": each contact by the lag fitted from
-    #: F = m (y'' + g): by the median of the last ``force_lag_history``
-    #: accepted fits, this contact's included (the lag of a serial path is
-    #: steady; one contact's fit scatters by tens of microseconds); before
-    #: any fit is accepted (slow drops, weak or short contacts are refused)
-    #: by ``force_lag_s``.
+    #: The encoder's internal sample-and-hold (legdrop_analysis.encoder_clock):
+    #: "auto" finds from the flights whether positions are internal samples,
+    #: the clock's rate (within 20 % of 10.4 kHz) and phase, and follows them
+    #: over the recording; a number forces the rate (the phase still from
+    #: the data); 0 = reads are instantaneous (no sample-and-hold).
+    encoder_internal_rate_hz: float | str = "auto"
+    #: How far back before a contact its flight is searched for the clock.
+    clock_flight_s: float = 3.0
+    #: Force against position (legdrop_analysis.alignment, lag_pool): the
+    #: force stamps of a contact are moved back by a lag before anything
+    #: else is located or integrated. "none": the stamps as they come;
+    #: "fixed": every contact by ``force_lag_s``; "fit": each contact's lag
+    #: is fitted from F = m (y'' + g) and the recording's accepted fits so
+    #: far (this contact's included) are pooled into one lag with its
+    #: uncertainty (``force_lag_history`` > 0: only the last that many);
+    #: before any fit is accepted, ``force_lag_s`` (with a warning).
     force_alignment: str = "none"
     force_lag_s: float = 0.0
-    force_lag_history: int = 5
+    force_lag_history: int = 0
 
     def __post_init__(self) -> None:
         FilterSpans(self.encoder_span, self.force_span)  # checks the spans
@@ -107,6 +130,7 @@ class AnalysisSettings:
             "bounce_max_flight_s",
             "bounce_speed_tolerance",
             "jump_back_s",
+            "clock_flight_s",
         )
         for name in positive:
             value = getattr(self, name)
@@ -129,11 +153,13 @@ class AnalysisSettings:
         ):  # fmt: skip
             raise SettingsError(f"force_lag_s must be a number of seconds under 0.1, got {lag!r}")
         history = self.force_lag_history
-        if isinstance(history, bool) or not (isinstance(history, int) and history >= 1):
-            raise SettingsError(f"force_lag_history must be a whole number >= 1, got {history!r}")
-        rate = self.encoder_internal_rate_hz
-        if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate >= 0):
-            raise SettingsError(f"encoder_internal_rate_hz must be >= 0, got {rate!r}")
+        if isinstance(history, bool) or not (isinstance(history, int) and history >= 0):
+            raise SettingsError(
+                f"force_lag_history must be a whole number >= 0 (0 = all), got {history!r}"
+            )
+        object.__setattr__(
+            self, "encoder_internal_rate_hz", internal_rate(self.encoder_internal_rate_hz)
+        )
         if isinstance(self.damper_setups, str) or not all(
             isinstance(name, str) for name in self.damper_setups
         ):

@@ -42,6 +42,7 @@ Plain numpy, no ROS.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,7 +61,10 @@ class Onset:
     - accel_flight: acceleration of the flight quadratic (m/s^2);
     - accel_step: jump of the acceleration at the onset (m/s^2, >= 0 at TD);
     - rms_m: RMS residual of the fit;
-    - n_samples: samples in the fit window; n_contact: of them after the onset.
+    - n_samples: samples in the fit window; n_contact: of them after the onset;
+    - t_std_s: standard uncertainty of t from the fit (half the width of the
+      onsets whose residual exceeds the best by at most one noise variance;
+      NaN from a coarse search).
     """
 
     t: float
@@ -71,6 +75,7 @@ class Onset:
     rms_m: float
     n_samples: int
     n_contact: int
+    t_std_s: float = math.nan
 
 
 class OnsetError(ValueError):
@@ -188,6 +193,7 @@ def locate_onset(
     tau, yy = window(lo_s - flight, hi_s + contact)
     _check_counts(tau, lo_s, hi_s, min_flight_samples, min_contact_samples)
     first = search(tau, yy, lo_s, hi_s, 0.05)
+    t_std = math.nan
     if coarse:
         best = first
     else:
@@ -205,6 +211,9 @@ def locate_onset(
             curvature = r0 - 2.0 * r1 + r2
             if curvature > 0:
                 best += 0.5 * (r0 - r2) / curvature * (grid[1] - grid[0])
+        sigma2 = rss[k] / max(len(tau) - 5, 1)
+        near = grid[rss <= rss[k] + sigma2]
+        t_std = max(0.5 * float(near.max() - near.min()), 0.001 / math.sqrt(12)) * _SCALE_S
     _, aj = _fit_grid(tau, yy, np.array([best]), step_positive)
     p, rss_best = _final_fit(tau, yy, best, a_zero=bool(aj[0, 0] == 0.0))
     y_at = y0 + p[0] + p[1] * best + p[2] * best * best
@@ -218,6 +227,7 @@ def locate_onset(
         rms_m=float(np.sqrt(rss_best / len(tau))),
         n_samples=len(tau),
         n_contact=int((tau > best).sum()),
+        t_std_s=t_std,
     )
 
 

@@ -27,7 +27,10 @@ reason): mass_kg (used until a condition arrives), filter_preset ("" = the
 spans below; "study" = 35 / 200; "default"), encoder_span_samples,
 force_span_samples, contact_threshold_n (0 = automatic), min_contact_s,
 min_flight_s, slow_speed_mps, rest_s, max_contact_s, encoder_internal_rate_hz
-(10400; the AS5311's internal sampling, 0 = reads are instantaneous), setup, orifice, mode
+(``auto``: the encoder's sample-and-hold, rate and phase found in the data;
+a number forces the rate, e.g. ``-p encoder_internal_rate_hz:=10400.0``;
+``0`` = reads are instantaneous), force_alignment, force_lag_s,
+force_lag_history, setup, orifice, mode
 ("" = from the condition / the touch-down speed), report_period_s,
 idle_exit_s (0 = never; otherwise finish the open contact and exit once the
 streams have been silent this long after data came).
@@ -91,7 +94,8 @@ _PARAMETERS: dict[str, tuple[Any, str, str | None]] = {
     "max_contact_s": (_BASE.max_contact_s, "longest contact analysed", "max_contact_s"),
     "encoder_internal_rate_hz": (
         _BASE.encoder_internal_rate_hz,
-        "AS5311 internal sampling rate; 0 = reads are instantaneous",
+        "encoder's internal sample-and-hold: 'auto' (found in the data), a rate in Hz"
+        " (forced; e.g. 10400.0) or 0 (none)",
         "encoder_internal_rate_hz",
     ),
     "force_alignment": (
@@ -106,7 +110,7 @@ _PARAMETERS: dict[str, tuple[Any, str, str | None]] = {
     ),
     "force_lag_history": (
         _BASE.force_lag_history,
-        "fitted lags whose median moves the force stamps",
+        "fitted lags pooled into the force stamps' lag; 0 = every contact so far",
         "force_lag_history",
     ),
     "setup": ("", "setup label; '' = from legdrop/condition", "setup"),
@@ -123,6 +127,8 @@ _PARAMETERS: dict[str, tuple[Any, str, str | None]] = {
 _INTS = ("encoder_span_samples", "force_span_samples", "force_lag_history")
 _STRINGS = ("filter_preset", "setup", "orifice", "mode", "force_alignment", "damper_setups")
 _SIGNED = ("force_lag_s",)
+#: a string ("auto") or a number: a ROS parameter of either type
+_TEXT_OR_NUMBER = ("encoder_internal_rate_hz",)
 
 
 def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
@@ -130,7 +136,10 @@ def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
     fields: dict[str, Any] = {}
     for name, (_, _, field) in _PARAMETERS.items():
         value = values[name]
-        if name in _STRINGS:
+        if name in _TEXT_OR_NUMBER:
+            if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+                raise ValueError(f"parameter {name} must be 'auto' or a number, got {value!r}")
+        elif name in _STRINGS:
             if not isinstance(value, str):
                 hint = " (ROS reads off as false: write none)" if isinstance(value, bool) else ""
                 raise ValueError(f"parameter {name} must be a string, got {value!r}{hint}")

@@ -1,0 +1,241 @@
+"""The encoder's internal clock followed over a recording.
+
+Each flight before a contact is measured (:func:`~legdrop_analysis.
+encoder_clock.measure_clock`); :class:`EncoderClockTracker` joins the
+measurements: whether the chip holds (the flights' verdicts), and its rate
+and phase by a Kalman filter on (one internal sample time, rate) with the
+rate allowed a slow random walk (``rate_walk_ppm`` per square root of a
+second: an oscillator drifting with temperature). A new flight is
+phase-connected when the clock predicted to it is known to within a sixth
+of a period (its internal samples can then be counted across the gap);
+otherwise the count is lost and the flight starts the estimate afresh. A
+campaign's many flights so pin the rate far better than one flight does.
+
+:meth:`EncoderClockTracker.estimate` gives the clock at a contact with its
+standard uncertainties and where it came from (``source``); when the
+evidence is missing or too weak it says so (``warning``) and the positions
+are put at the mean age of a nominal AS5311's sample (half a period before
+the read), the uncertainty that of a uniform age.
+
+Plain numpy, no ROS.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from legdrop_analysis.encoder_clock import ClockSettings, SegmentClock, assign, measure_clock
+
+#: encoder_internal_rate_hz: find the clock in the data
+AUTO = "auto"
+#: How many standard uncertainties of the predicted phase must stay within
+#: half a period for a flight to be phase-connected. A flight's phase and
+#: rate are bounded (the lattices that assign its reads alike: a uniform
+#: spread, within sqrt(3) standard uncertainties), and so is what they
+#: predict; the slow random walk of the rate adds little over seconds.
+CONNECT_SIGMAS = 1.8
+
+
+@dataclass(frozen=True)
+class ClockEstimate:
+    """The encoder's clock used for one contact.
+
+    - hold: True (positions are internal samples), False (reads are
+      instantaneous);
+    - rate_hz, rate_std_hz: internal rate and its standard uncertainty;
+    - phase_s, phase_std_s: one internal sample time near the contact and
+      its standard uncertainty (NaN when the phase is not known: the
+      positions are then put at the mean age);
+    - source: where it came from ("auto: 12 flights", "forced", "none", ...);
+    - flights: flights that gave it; warning: why it is weak, or None.
+    """
+
+    hold: bool
+    rate_hz: float
+    rate_std_hz: float
+    phase_s: float
+    phase_std_s: float
+    source: str
+    flights: int = 0
+    warning: str | None = None
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz if self.hold and self.rate_hz > 0 else 0.0
+
+    @property
+    def time_std_s(self) -> float:
+        """Standard uncertainty of a position's sample time from the clock
+        alone (0 without a hold)."""
+        if not self.hold:
+            return 0.0
+        return (
+            self.phase_std_s if math.isfinite(self.phase_std_s) else self.period_s / math.sqrt(12)
+        )
+
+    def sample_times(self, t: np.ndarray) -> np.ndarray:
+        """The times the positions read at ``t`` were sampled."""
+        t = np.asarray(t, dtype=np.float64)
+        if not self.hold:
+            return t
+        if not math.isfinite(self.phase_s):
+            return t - 0.5 * self.period_s
+        return assign(t, self.phase_s, self.period_s)
+
+
+class EncoderClockTracker:
+    """The clock over a recording (see the module doc).
+
+    ``setting``: "auto", a rate in Hz (forced; the phase still from the
+    data) or 0 (no sample-and-hold).
+    """
+
+    def __init__(
+        self,
+        setting: float | str = AUTO,
+        settings: ClockSettings | None = None,
+        rate_walk_ppm: float = 1.0,
+        locked_span_s: float = 0.05,
+    ) -> None:
+        self.setting = setting
+        self.settings = settings or ClockSettings()
+        self.rate_walk_ppm = rate_walk_ppm
+        self.locked_span_s = locked_span_s
+        self.holds = 0  # flights that showed a hold
+        self.plain = 0  # flights that showed none
+        self.undecided = 0
+        self.connected = 0  # flights in the current phase-connected chain
+        self.losses = 0  # times the count of internal samples was lost
+        self._x: np.ndarray | None = None  # (internal sample time, rate)
+        self._cov = np.zeros((2, 2))
+        self._phase_floor = math.inf  # best single phase measurement of the chain
+        self.last: SegmentClock | None = None
+
+    @property
+    def forced_rate(self) -> float | None:
+        return None if self.setting == AUTO else float(self.setting)
+
+    def observe(self, t: np.ndarray, y: np.ndarray) -> SegmentClock | None:
+        """Measure one flight's reads (stamps, heights) and take it in. With
+        the clock tracked well enough to count its samples into the flight,
+        only the flight's last ``locked_span_s`` is read, from the tracked
+        clock (cheaper, and the rate needs no search)."""
+        forced = self.forced_rate
+        if forced == 0.0 or len(t) < 2:
+            return None
+        prior = None
+        settings = self.settings
+        if self._x is not None and self.plain == 0:
+            x, cov = self._predict(float(t[-1]))
+            if math.sqrt(max(cov[0, 0], 0.0)) < 0.1 / x[1]:
+                prior = (float(x[0]), float(x[1]))
+                settings = replace(settings, max_span_s=self.locked_span_s)
+        segment = measure_clock(t, y, rate_hz=forced, prior=prior, settings=settings)
+        self.last = segment
+        if segment.hold is None:
+            self.undecided += 1
+        elif not segment.hold:
+            self.plain += 1
+        else:
+            self.holds += 1
+            self._update(segment)
+        return segment
+
+    def _update(self, seg: SegmentClock) -> None:
+        z = np.array([seg.phase_s, seg.rate_hz])
+        rate_var = seg.rate_std_hz**2 if self.forced_rate is None else 0.0
+        meas = np.diag([seg.phase_std_s**2, rate_var])
+        if self._x is not None:
+            x, cov = self._predict(seg.phase_s)
+            period = 1.0 / x[1]
+            innovation = z - x
+            # The phase measurements are bounded (the lattices that assign a
+            # flight's reads alike: within sqrt(3) standard uncertainties);
+            # the count of samples across the gap is sure when the prediction
+            # and the measurement cannot reach the neighbouring count.
+            reach = CONNECT_SIGMAS * (math.sqrt(cov[0, 0]) + math.sqrt(meas[0, 0]))
+            if reach < 0.5 * period and abs(innovation[0]) <= reach + 0.5e-6:
+                self._kalman(x, cov, z, meas)
+                self.connected += 1
+                self._phase_floor = min(self._phase_floor, seg.phase_std_s)
+                return
+            self.losses += 1
+        self._x, self._cov = z, meas.copy()
+        self.connected = 1
+        self._phase_floor = seg.phase_std_s
+
+    def _kalman(self, x: np.ndarray, cov: np.ndarray, z: np.ndarray, meas: np.ndarray) -> None:
+        if self.forced_rate is not None:  # the rate is no unknown: phase only
+            gain = cov[0, 0] / (cov[0, 0] + meas[0, 0])
+            x = x.copy()
+            x[0] += gain * (z[0] - x[0])
+            cov = cov.copy()
+            cov[0, 0] *= 1 - gain
+            self._x, self._cov = x, cov
+            return
+        s = cov + meas
+        gain = cov @ np.linalg.inv(s)
+        self._x = x + gain @ (z - x)
+        self._cov = (np.eye(2) - gain) @ cov
+
+    def _predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """State and covariance moved to the internal sample nearest ``t``."""
+        assert self._x is not None
+        theta, rate = float(self._x[0]), float(self._x[1])
+        m = round((t - theta) * rate)
+        dt = m / rate
+        f = np.array([[1.0, -dt / rate], [0.0, 1.0]])
+        cov = f @ self._cov @ f.T
+        if self.forced_rate is None:
+            q = (self.rate_walk_ppm * 1e-6 * rate) ** 2
+            a = abs(dt)
+            cov = cov + q * np.array(
+                [[a**3 / (3 * rate**2), -math.copysign(a * a / (2 * rate), dt)],
+                 [-math.copysign(a * a / (2 * rate), dt), a]]
+            )  # fmt: skip
+        return np.array([theta + dt, rate]), cov
+
+    def estimate(self, t: float) -> ClockEstimate:
+        """The clock for a contact starting at ``t`` (see ClockEstimate)."""
+        nominal = self.settings.nominal_rate_hz
+        forced = self.forced_rate
+        if forced == 0.0:
+            return ClockEstimate(False, math.nan, math.nan, math.nan, math.nan, "none")
+        if forced is None and self.plain and not self.holds:
+            return ClockEstimate(
+                False, math.nan, math.nan, math.nan, math.nan,
+                f"auto: no sample-and-hold ({self.plain} flight(s))", self.plain,
+            )  # fmt: skip
+        conflict = None
+        if self.holds and self.plain:
+            conflict = (
+                f"{self.holds} flight(s) showed the encoder's sample-and-hold, {self.plain} did not"
+            )
+        if self._x is None:
+            rate = forced if forced is not None else nominal
+            what = "forced rate" if forced is not None else f"nominal {nominal:g} Hz"
+            return ClockEstimate(
+                True, rate, 0.0 if forced is not None else rate * self.settings.rate_range / 2,
+                math.nan, math.nan, f"assumed: {what}, phase unknown", 0,
+                "the encoder's internal clock is not measured yet (no flight fast enough"
+                " before this contact): positions put half a period before their reads",
+            )  # fmt: skip
+        x, cov = self._predict(t)
+        period = 1.0 / x[1]
+        phase_std = max(math.sqrt(max(cov[0, 0], 0.0)), self._phase_floor)
+        rate_std = math.sqrt(max(cov[1, 1], 0.0))
+        label = "forced" if forced is not None else "auto"
+        source = f"{label}: {self.connected} flight(s)"
+        if CONNECT_SIGMAS * phase_std > 0.5 * period:
+            return ClockEstimate(
+                True, float(x[1]), rate_std, math.nan, math.nan, source + ", phase lost",
+                self.connected,
+                f"the encoder clock's phase is lost since the last flight measured"
+                f" ({phase_std * 1e6:.0f} us): positions put half a period before their reads",
+            )  # fmt: skip
+        return ClockEstimate(
+            True, float(x[1]), rate_std, float(x[0]), phase_std, source, self.connected, conflict
+        )

@@ -1,0 +1,153 @@
+"""The sensors' timing for each contact: the encoder's clock and the force lag.
+
+:class:`SensorTiming` holds what the recording has shown so far and gives,
+for each contact in turn, the encoder clock to put its positions at their
+sample times (:mod:`legdrop_analysis.clock_tracker`, fed with the flight
+before the contact) and the lag to move its force stamps by
+(:mod:`legdrop_analysis.lag_pool`, fed with the contact's own fit), each
+with its standard uncertainty and where it came from. It also measures the
+noise of both sensors in that flight. Everything depends only on the
+samples of the contacts seen so far, so the live node and the offline
+command get the same timing. Plain numpy, no ROS.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from legdrop_analysis.alignment import AlignmentError, LagFit, estimate_force_lag
+from legdrop_analysis.clock_tracker import ClockEstimate, EncoderClockTracker
+from legdrop_analysis.contact_scan import Contact
+from legdrop_analysis.lag_pool import LagPool, PooledLag
+from legdrop_analysis.settings import AnalysisSettings
+from legdrop_analysis.stream_assembly import SampleSeries
+
+#: the flight before a contact starts this long after the previous release
+#: (the leg leaving the plate, a foot's ringing)
+SETTLE_S = 0.01
+
+
+@dataclass(frozen=True)
+class ForceLag:
+    """The lag applied to one contact's force stamps: value (s), standard
+    uncertainty (s; NaN when not assessed: "none", "fixed", nothing fitted
+    yet), where it came from, the contact's own fit (None unless fitting),
+    the pool it came from, and why it is weak (or None)."""
+
+    lag_s: float
+    std_s: float
+    source: str
+    fit: LagFit | None = None
+    pooled: PooledLag | None = None
+    warning: str | None = None
+
+
+@dataclass(frozen=True)
+class FlightNoise:
+    """The sensors' noise measured in the flight before a contact: force
+    (N RMS, robust) and encoder at rest (m RMS about a line, from the
+    quietest stretches; NaN when the leg never held still)."""
+
+    force_n: float
+    encoder_rest_m: float
+
+
+class SensorTiming:
+    """The recording's sensor timing so far (see the module doc)."""
+
+    def __init__(self, settings: AnalysisSettings) -> None:
+        self.clock = EncoderClockTracker(settings.encoder_internal_rate_hz)
+        self.lags = LagPool()
+        self._history = settings.force_lag_history
+
+    def flight_window(self, contact: Contact, s: AnalysisSettings) -> tuple[float, float]:
+        """The stamps of the flight before ``contact`` used as evidence."""
+        t0 = max(contact.t_floor + SETTLE_S, contact.t_start - s.clock_flight_s)
+        return t0, contact.t_start - s.td_search_s - 0.002
+
+    def encoder_clock(
+        self, encoder: SampleSeries, contact: Contact, s: AnalysisSettings
+    ) -> ClockEstimate:
+        """Take in the flight before ``contact``; the clock for the contact."""
+        t0, t1 = self.flight_window(contact, s)
+        if t1 > t0:
+            t, y = encoder.window(t0, t1)
+            self.clock.observe(t, y)
+        return self.clock.estimate(contact.t_start)
+
+    def force_lag(
+        self,
+        te: np.ndarray,
+        ye: np.ndarray,
+        tf: np.ndarray,
+        ff: np.ndarray,
+        *,
+        contact: Contact,
+        mass: float,
+        s: AnalysisSettings,
+    ) -> ForceLag:
+        """The lag for ``contact`` (positions ``te`` at their sample times)."""
+        if s.force_alignment == "none":
+            return ForceLag(0.0, math.nan, "none")
+        if s.force_alignment == "fixed":
+            return ForceLag(s.force_lag_s, math.nan, "fixed")
+        try:
+            fit = estimate_force_lag(
+                te, ye, tf, ff, t_first=contact.t_start, t_last=contact.t_last, mass_kg=mass
+            )
+        except AlignmentError as exc:
+            fit = LagFit(math.nan, math.nan, math.nan, math.nan, math.nan, 0, False, str(exc))
+        if s.force_lag_history != self._history:
+            self._history = s.force_lag_history
+        self.lags.add(fit)
+        pooled = self.lags.estimate(last=self._history or None)
+        if pooled is None:
+            return ForceLag(
+                s.force_lag_s, math.nan, "fit: none accepted yet", fit, None,
+                f"the force lag is not measured yet (no contact fitted so far): force stamps"
+                f" moved by force_lag_s = {s.force_lag_s:g} s",
+            )  # fmt: skip
+        source = f"fit: {pooled.fits} contact(s) pooled"
+        if pooled.left_out:
+            source += f", {pooled.left_out} left out"
+        return ForceLag(pooled.lag_s, pooled.std_s, source, fit, pooled)
+
+    @staticmethod
+    def flight_noise(
+        encoder: SampleSeries, force: SampleSeries, t0: float, t1: float
+    ) -> FlightNoise:
+        """The noise of both sensors between stamps ``t0`` and ``t1`` (a flight)."""
+        _, f = force.window(t0, t1)
+        force_n = 1.4826 * float(np.median(np.abs(f - np.median(f)))) if len(f) > 8 else math.nan
+        t, y = encoder.window(t0, t1)
+        return FlightNoise(force_n, _rest_noise(t, y))
+
+
+def _rest_noise(t: np.ndarray, y: np.ndarray, window_s: float = 0.025) -> float:
+    """RMS about a line of the positions in the stretches where the leg held
+    still (moving under 1 mm/s), the median over such windows; NaN if none."""
+    if len(t) < 32:
+        return math.nan
+    k = np.floor((t - t[0]) / window_s).astype(np.int64)
+    starts = np.flatnonzero(np.concatenate(([True], np.diff(k) > 0)))
+    n = np.diff(np.concatenate((starts, [len(t)]))).astype(np.float64)
+    x = t - t[0] - k * window_s
+    yc = y - y[starts].repeat(n.astype(np.int64))
+
+    def total(v: np.ndarray) -> np.ndarray:
+        return np.add.reduceat(v, starts)
+
+    sx, sy, sxx, sxy, syy = total(x), total(yc), total(x * x), total(x * yc), total(yc * yc)
+    with np.errstate(all="ignore"):
+        vxx = sxx - sx * sx / n
+        vxy = sxy - sx * sy / n
+        vyy = syy - sy * sy / n
+        slope = vxy / vxx
+        rss = vyy - slope * vxy
+    still = (n >= 16) & (np.abs(slope) < 1e-3) & np.isfinite(slope)
+    if not still.any():
+        return math.nan
+    return float(np.median(np.sqrt(np.maximum(rss[still], 0.0) / (n[still] - 2))))
