@@ -74,6 +74,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.0,
         help="lag of the force stamps, s (fixed; with fit, until a contact is fitted)",
     )
+    p.add_argument(
+        "--include-flagged",
+        action="store_true",
+        help="take drops with lost, flagged or out-of-order samples into the composition"
+        " and plots (left out by default)",
+    )
     p.add_argument("--setup", default="", help="setup label for every drop (default: condition)")
     p.add_argument("--orifice", default="", help="orifice for every drop (default: condition)")
     p.add_argument(
@@ -106,6 +112,7 @@ def settings_from(args: argparse.Namespace) -> AnalysisSettings:
         "force_alignment": args.force_alignment,
         "force_lag_s": args.force_lag_s,
         "damper_setups": tuple(args.damper_setup or ()),
+        "include_flagged": bool(args.include_flagged),
     }
     if args.mass_kg is not None:
         values["mass_kg"] = args.mass_kg
@@ -213,6 +220,7 @@ def composition_table(rows: list[SetupComposition]) -> str:
     ]
     text = _table(headers, body)
     notes = [f"  {r.setup}: {w}" for r in rows for w in r.warnings]
+    notes += [f"  {r.setup}: left out, {why}" for r in rows for why in r.left_out]
     return text + ("\n" + "\n".join(notes) if notes else "")
 
 
@@ -246,7 +254,11 @@ def run(argv: Sequence[str] | None = None) -> int:
         args.bags, settings, damper_setups=args.damper_setup, progress=bar
     )
     drops = [d.as_dict() for d in report.drops]
-    rows = compose([d.result for d in report.drops], spring_only=args.spring_only_setup)
+    rows = compose(
+        [d.result for d in report.drops],
+        spring_only=args.spring_only_setup,
+        include_flagged=settings.include_flagged,
+    )
     composition = [r.as_dict() for r in rows]
     out_errors = list(report.errors)
     if args.csv is not None:
@@ -258,7 +270,7 @@ def run(argv: Sequence[str] | None = None) -> int:
         from legdrop_analysis.plots import write_plots
 
         try:
-            for path in write_plots(args.plots, report.drops, rows):
+            for path in write_plots(args.plots, report.drops, rows, settings.include_flagged):
                 print(f"{PROG}: wrote {path}", file=sys.stderr)
         except OSError as exc:
             out_errors.append(f"cannot write the plots to {args.plots}: {exc}")

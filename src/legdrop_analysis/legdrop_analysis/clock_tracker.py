@@ -98,7 +98,7 @@ class EncoderClockTracker:
         setting: float | str = AUTO,
         settings: ClockSettings | None = None,
         rate_walk_ppm: float = 1.0,
-        locked_span_s: float = 0.05,
+        locked_span_s: float = 0.03,
     ) -> None:
         self.setting = setting
         self.settings = settings or ClockSettings()
@@ -120,9 +120,10 @@ class EncoderClockTracker:
 
     def observe(self, t: np.ndarray, y: np.ndarray) -> SegmentClock | None:
         """Measure one flight's reads (stamps, heights) and take it in. With
-        the clock tracked well enough to count its samples into the flight,
-        only the flight's last ``locked_span_s`` is read, from the tracked
-        clock (cheaper, and the rate needs no search)."""
+        the clock tracked well enough to count its samples into the flight
+        (a tenth of a period), only the flight's last ``locked_span_s`` is
+        read, for the phase alone, at the tracked rate: cheap, and the
+        filter still learns the rate from the phases."""
         forced = self.forced_rate
         if forced == 0.0 or len(t) < 2:
             return None
@@ -133,7 +134,8 @@ class EncoderClockTracker:
             if math.sqrt(max(cov[0, 0], 0.0)) < 0.1 / x[1]:
                 prior = (float(x[0]), float(x[1]))
                 settings = replace(settings, max_span_s=self.locked_span_s)
-        segment = measure_clock(t, y, rate_hz=forced, prior=prior, settings=settings)
+        rate = forced if forced is not None or prior is None else prior[1]
+        segment = measure_clock(t, y, rate_hz=rate, prior=prior, settings=settings)
         self.last = segment
         if segment.hold is None:
             self.undecided += 1
@@ -141,43 +143,47 @@ class EncoderClockTracker:
             self.plain += 1
         else:
             self.holds += 1
-            self._update(segment)
+            self._update(segment, phase_only=forced is not None or prior is not None)
         return segment
 
-    def _update(self, seg: SegmentClock) -> None:
+    def _update(self, seg: SegmentClock, *, phase_only: bool) -> None:
         z = np.array([seg.phase_s, seg.rate_hz])
-        rate_var = seg.rate_std_hz**2 if self.forced_rate is None else 0.0
-        meas = np.diag([seg.phase_std_s**2, rate_var])
         if self._x is not None:
             x, cov = self._predict(seg.phase_s)
             period = 1.0 / x[1]
-            innovation = z - x
+            innovation = z[0] - x[0]
             # The phase measurements are bounded (the lattices that assign a
             # flight's reads alike: within sqrt(3) standard uncertainties);
             # the count of samples across the gap is sure when the prediction
             # and the measurement cannot reach the neighbouring count.
-            reach = CONNECT_SIGMAS * (math.sqrt(cov[0, 0]) + math.sqrt(meas[0, 0]))
-            if reach < 0.5 * period and abs(innovation[0]) <= reach + 0.5e-6:
-                self._kalman(x, cov, z, meas)
+            reach = CONNECT_SIGMAS * (math.sqrt(cov[0, 0]) + seg.phase_std_s)
+            if reach < 0.5 * period and abs(innovation) <= reach + 0.5e-6:
+                self._kalman(x, cov, z, seg, phase_only)
                 self.connected += 1
                 self._phase_floor = min(self._phase_floor, seg.phase_std_s)
                 return
             self.losses += 1
-        self._x, self._cov = z, meas.copy()
+        if phase_only and self.forced_rate is None:
+            # (a flight read at a tracked rate that no longer holds: measure
+            # it afresh next time)
+            self._x = None
+            self.connected = 0
+            return
+        rate_var = 0.0 if self.forced_rate is not None else seg.rate_std_hz**2
+        self._x, self._cov = z, np.diag([seg.phase_std_s**2, rate_var])
         self.connected = 1
         self._phase_floor = seg.phase_std_s
 
-    def _kalman(self, x: np.ndarray, cov: np.ndarray, z: np.ndarray, meas: np.ndarray) -> None:
-        if self.forced_rate is not None:  # the rate is no unknown: phase only
-            gain = cov[0, 0] / (cov[0, 0] + meas[0, 0])
-            x = x.copy()
-            x[0] += gain * (z[0] - x[0])
-            cov = cov.copy()
-            cov[0, 0] *= 1 - gain
-            self._x, self._cov = x, cov
+    def _kalman(
+        self, x: np.ndarray, cov: np.ndarray, z: np.ndarray, seg: SegmentClock, phase_only: bool
+    ) -> None:
+        if phase_only:  # H = [1, 0]: the rate learns through its correlation
+            gain = cov[:, 0] / (cov[0, 0] + seg.phase_std_s**2)
+            self._x = x + gain * (z[0] - x[0])
+            self._cov = cov - np.outer(gain, cov[0, :])
             return
-        s = cov + meas
-        gain = cov @ np.linalg.inv(s)
+        meas = np.diag([seg.phase_std_s**2, seg.rate_std_hz**2])
+        gain = cov @ np.linalg.inv(cov + meas)
         self._x = x + gain @ (z - x)
         self._cov = (np.eye(2) - gain) @ cov
 

@@ -17,6 +17,9 @@ its drops:
 - E_viscous: E_effective - E_cfriction - E_impact (0 for the spring-only
   setup by construction).
 
+Drops whose samples were incomplete (lost, flagged unusable or out of order
+from the flight before touch-down to lift-off and the look-ahead) are left
+out unless told to take them in; each row lists them with the reason.
 Standard deviations are over trials (ddof = 1); a difference of independent
 means carries the root sum of squares of their standard deviations. The
 spring-only setup's E_viscous is exactly 0 with std 0.
@@ -107,6 +110,9 @@ class SetupComposition:
     e_viscous: Stat
     c_star_m: float | None
     warnings: list[str] = field(default_factory=list)
+    #: drops of this setup left out because their samples were incomplete,
+    #: and why (one line per drop)
+    left_out: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"setup": self.setup, "orifice": self.orifice}
@@ -117,6 +123,8 @@ class SetupComposition:
             out[f"{name}_n"] = stat.n
         out["c_star_m"] = self.c_star_m
         out["warnings"] = list(self.warnings)
+        out["left_out_n"] = len(self.left_out)
+        out["left_out_why"] = list(self.left_out)
         return out
 
 
@@ -125,13 +133,23 @@ def _key(result: DropResult) -> tuple[str, str]:
 
 
 def compose(
-    results: Iterable[DropResult], spring_only: str = SPRING_ONLY
+    results: Iterable[DropResult], spring_only: str = SPRING_ONLY, include_flagged: bool = False
 ) -> list[SetupComposition]:
-    """The composition table, one row per (setup, orifice), in first-seen order."""
+    """The composition table, one row per (setup, orifice), in first-seen order.
+    Drops whose samples were incomplete are left out (each row says which
+    and why) unless ``include_flagged``."""
     groups: dict[tuple[str, str], list[DropResult]] = {}
+    left_out: dict[tuple[str, str], list[str]] = {}
     for r in results:
         if r.bounce == 0 and r.loop is not None:
-            groups.setdefault(_key(r), []).append(r)
+            groups.setdefault(_key(r), [])
+            if r.counted(include_flagged):
+                groups[_key(r)].append(r)
+            else:
+                why = r.figures.get("samples_incomplete_why") or "incomplete samples"
+                left_out.setdefault(_key(r), []).append(
+                    f"drop {r.index} ({r.figures.get('mode')}): {why}"
+                )
     rows: list[SetupComposition] = []
     for (setup, orifice), drops in groups.items():
         free = [r for r in drops if r.figures["mode"] == "free" and r.figures["lifted_off"]]
@@ -163,6 +181,7 @@ def compose(
                 Stat(None, None, 0),
                 c_star,
                 warnings,
+                left_out.get((setup, orifice), []),
             )
         )
     reference = [row for row in rows if row.setup == spring_only]

@@ -266,17 +266,23 @@ def drop_mode(
     return s.mode or speed_mode
 
 
-def loss_warnings(losses_e: Losses, losses_f: Losses, warnings: list[str]) -> None:
-    """Say what the contact lost or left out."""
-    if losses_e.gaps or losses_f.gaps:
-        warnings.append(
-            f"samples lost in the contact: encoder {losses_e.missing}, force {losses_f.missing}"
-        )
-    if losses_e.flagged or losses_f.flagged:
-        warnings.append(
-            f"flagged samples left out of the contact: encoder {losses_e.flagged},"
-            f" force {losses_f.flagged}"
-        )
+def incompleteness(losses_e: Losses, losses_f: Losses, rates_hz: tuple[float, float]) -> str:
+    """What the two streams lost in a window, with the time it covers ("" when
+    both are whole): samples missing in gaps, flagged unusable, repeated or
+    out of order. ``rates_hz``: the encoder's and the force's sample rates."""
+    parts = []
+    for name, lost, rate in (("encoder", losses_e, rates_hz[0]), ("force", losses_f, rates_hz[1])):
+        bits = []
+        if lost.gaps:
+            ms = lost.missing / rate * 1e3
+            bits.append(f"{lost.missing} lost in {lost.gaps} gap(s) ({ms:.1f} ms)")
+        if lost.flagged:
+            bits.append(f"{lost.flagged} flagged unusable ({lost.flagged / rate * 1e3:.1f} ms)")
+        if lost.out_of_order:
+            bits.append(f"{lost.out_of_order} repeated or out of order")
+        if bits:
+            parts.append(f"{name} " + ", ".join(bits))
+    return "; ".join(parts)
 
 
 def contact_figures(

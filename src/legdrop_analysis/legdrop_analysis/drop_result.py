@@ -69,6 +69,10 @@ FIGURE_KEYS = (
     "force_lag_fit_refused",
     "force_noise_n",
     "encoder_noise_rest_m",
+    "samples_complete",
+    "samples_incomplete_why",
+    "encoder_lost_ms",
+    "force_lost_ms",
 )
 
 
@@ -126,6 +130,17 @@ class DropResult:
     @property
     def bounce(self) -> int:
         return int(self.figures["bounce"])
+
+    @property
+    def complete(self) -> bool:
+        """Every sample of both streams was there and usable from the flight
+        before touch-down to lift-off and the look-ahead."""
+        return bool(self.figures.get("samples_complete", True))
+
+    def counted(self, include_flagged: bool = False) -> bool:
+        """Whether the drop goes into means, envelopes and plots: when its
+        samples are complete, or when told to take it in anyway."""
+        return include_flagged or self.complete
 
     def as_dict(self) -> dict[str, Any]:
         """The figures plus level and message, JSON-ready."""

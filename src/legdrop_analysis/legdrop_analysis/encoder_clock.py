@@ -265,20 +265,16 @@ def _finish(
     s_fixed = fixed is not None
     n = len(x)
     region = None
-    assigned = None
     for _ in range(3):
-        phase, rss = _best_phase(x, yy, spline, phase, period)
+        phase, _ = _best_phase(x, yy, spline, phase, period)
         keep = _consistent(x, yy, spline, phase, period)
         region = _feasible(x[keep], phase, period, fixed=s_fixed)
         if region is None:
             break
         before = assign(x, phase, period)
         phase, period = region.phase, region.period
-        now = assign(x, phase, period)
-        same = np.abs(now - before) < 0.5 * period
-        if assigned is not None and same.all():
-            break
-        assigned = now
+        if np.all(np.abs(assign(x, phase, period) - before) < 0.5 * period):
+            break  # the region's lattice assigns every read as the search did
     tau_fit = assign(x, phase, period)
     _, r_fit, rss = spline.fit(tau_fit, yy)
     noise = 1.4826 * float(np.median(np.abs(r_fit)))

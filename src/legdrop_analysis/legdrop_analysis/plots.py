@@ -28,7 +28,10 @@ def _safe(name: str) -> str:
 
 
 def write_plots(
-    folder: Path, drops: Sequence[AnalysedDrop], rows: Sequence[SetupComposition] = ()
+    folder: Path,
+    drops: Sequence[AnalysedDrop],
+    rows: Sequence[SetupComposition] = (),
+    include_flagged: bool = False,
 ) -> list[Path]:
     import matplotlib
 
@@ -39,7 +42,7 @@ def write_plots(
     written: list[Path] = []
     groups: dict[tuple[str, str], list[AnalysedDrop]] = {}
     for d in drops:
-        if d.result.bounce == 0 and d.result.loop is not None:
+        if d.result.bounce == 0 and d.result.loop is not None and d.result.counted(include_flagged):
             key = (str(d.result.figures["setup"] or ""), str(d.result.figures["orifice"] or ""))
             groups.setdefault(key, []).append(d)
     for (setup, orifice), members in groups.items():

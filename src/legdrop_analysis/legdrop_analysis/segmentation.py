@@ -30,11 +30,11 @@ from legdrop_analysis.contact_analysis import (
     bounce_number,
     contact_figures,
     drop_mode,
+    incompleteness,
     lift_off_from_position,
     lift_off_std,
     locate_lift_off,
     locate_touch_down,
-    loss_warnings,
 )
 from legdrop_analysis.contact_scan import Contact, ContactScanner
 from legdrop_analysis.drop_result import (
@@ -301,7 +301,17 @@ class DropAnalyser:
         mode = drop_mode(td, condition, bounce, s, warnings)
         losses_e = self.encoder.losses(td.t, t_end)
         losses_f = self.force.losses(td.t, t_end)
-        loss_warnings(losses_e, losses_f, warnings)
+        # Whole from the flight before touch-down to lift-off and the look-ahead?
+        check = (w.t0, contact.t_release + s.lookahead_s)
+        check_e, check_f = self.encoder.losses(*check), self.force.losses(*check)
+        incomplete = incompleteness(check_e, check_f, (ENCODER.rate_hz, FORCE.rate_hz))
+        if incomplete:
+            warnings.append(
+                f"incomplete samples from the flight before touch-down to lift-off: {incomplete};"
+                + (" kept in" if s.include_flagged else " left out of")
+                + " the composition and plots"
+                + ("" if s.include_flagged else " (include_flagged takes it in)")
+            )
         figures = contact_figures(
             index=self._drop_index,
             s=s,
@@ -321,6 +331,10 @@ class DropAnalyser:
             self.encoder, self.force, *self.timing.flight_window(contact, s)
         )
         figures.update(_timing_figures(clock, lag))
+        figures["samples_complete"] = not incomplete
+        figures["samples_incomplete_why"] = incomplete or None
+        figures["encoder_lost_ms"] = (check_e.missing + check_e.flagged) / ENCODER.rate_hz * 1e3
+        figures["force_lost_ms"] = (check_f.missing + check_f.flagged) / FORCE.rate_hz * 1e3
         figures["force_noise_n"] = plain_value(noise.force_n)
         figures["encoder_noise_rest_m"] = plain_value(noise.encoder_rest_m)
         segment = self.timing.clock.last

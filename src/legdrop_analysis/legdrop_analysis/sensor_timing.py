@@ -28,6 +28,11 @@ from legdrop_analysis.stream_assembly import SampleSeries
 #: the flight before a contact starts this long after the previous release
 #: (the leg leaving the plate, a foot's ringing)
 SETTLE_S = 0.01
+#: the force lag is fitted on every contact until this many fits agree to
+#: within FIT_ALL_UNTIL_S (the pooled standard error), then on one in FIT_EVERY
+FIT_ALL = 10
+FIT_ALL_UNTIL_S = 10e-6
+FIT_EVERY = 10
 
 
 @dataclass(frozen=True)
@@ -62,6 +67,19 @@ class SensorTiming:
         self.clock = EncoderClockTracker(settings.encoder_internal_rate_hz)
         self.lags = LagPool()
         self._history = settings.force_lag_history
+        self._pooled: PooledLag | None = None
+        self._since_fit = 0
+
+    def _wants_fit(self) -> bool:
+        """Whether this contact's lag is fitted: every contact until the
+        pool holds FIT_ALL accepted fits and its standard error is under
+        FIT_ALL_UNTIL_S, then one contact in FIT_EVERY (a fit costs far
+        more than the rest of a contact's analysis; the ones in between
+        take the pooled lag, and a lag that changes is still followed)."""
+        pooled = self._pooled
+        if pooled is None or pooled.fits < FIT_ALL or pooled.standard_error_s > FIT_ALL_UNTIL_S:
+            return True
+        return self._since_fit + 1 >= FIT_EVERY
 
     def flight_window(self, contact: Contact, s: AnalysisSettings) -> tuple[float, float]:
         """The stamps of the flight before ``contact`` used as evidence."""
@@ -74,8 +92,7 @@ class SensorTiming:
         """Take in the flight before ``contact``; the clock for the contact."""
         t0, t1 = self.flight_window(contact, s)
         if t1 > t0:
-            t, y = encoder.window(t0, t1)
-            self.clock.observe(t, y)
+            self.clock.observe(*_view(encoder, t0, t1))
         return self.clock.estimate(contact.t_start)
 
     def force_lag(
@@ -94,16 +111,21 @@ class SensorTiming:
             return ForceLag(0.0, math.nan, "none")
         if s.force_alignment == "fixed":
             return ForceLag(s.force_lag_s, math.nan, "fixed")
-        try:
-            fit = estimate_force_lag(
-                te, ye, tf, ff, t_first=contact.t_start, t_last=contact.t_last, mass_kg=mass
-            )
-        except AlignmentError as exc:
-            fit = LagFit(math.nan, math.nan, math.nan, math.nan, math.nan, 0, False, str(exc))
-        if s.force_lag_history != self._history:
-            self._history = s.force_lag_history
-        self.lags.add(fit)
-        pooled = self.lags.estimate(last=self._history or None)
+        self._history = s.force_lag_history
+        fit = None
+        if self._wants_fit():
+            try:
+                fit = estimate_force_lag(
+                    te, ye, tf, ff, t_first=contact.t_start, t_last=contact.t_last, mass_kg=mass
+                )
+            except AlignmentError as exc:
+                fit = LagFit(math.nan, math.nan, math.nan, math.nan, math.nan, 0, False, str(exc))
+            self.lags.add(fit)
+            self._since_fit = 0
+            self._pooled = self.lags.estimate(last=self._history or None)
+        else:
+            self._since_fit += 1
+        pooled = self._pooled
         if pooled is None:
             return ForceLag(
                 s.force_lag_s, math.nan, "fit: none accepted yet", fit, None,
@@ -120,10 +142,16 @@ class SensorTiming:
         encoder: SampleSeries, force: SampleSeries, t0: float, t1: float
     ) -> FlightNoise:
         """The noise of both sensors between stamps ``t0`` and ``t1`` (a flight)."""
-        _, f = force.window(t0, t1)
+        _, f = _view(force, t0, t1)
         force_n = 1.4826 * float(np.median(np.abs(f - np.median(f)))) if len(f) > 8 else math.nan
-        t, y = encoder.window(t0, t1)
-        return FlightNoise(force_n, _rest_noise(t, y))
+        return FlightNoise(force_n, _rest_noise(*_view(encoder, t0, t1)))
+
+
+def _view(series: SampleSeries, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps, values) of the good samples in [t0, t1]: views, not copies."""
+    t = series.t
+    i0, i1 = int(np.searchsorted(t, t0)), int(np.searchsorted(t, t1, side="right"))
+    return t[i0:i1], series.v[i0:i1]
 
 
 def _rest_noise(t: np.ndarray, y: np.ndarray, window_s: float = 0.025) -> float:

@@ -103,6 +103,10 @@ class AnalysisSettings:
     force_alignment: str = "none"
     force_lag_s: float = 0.0
     force_lag_history: int = 0
+    #: A drop whose samples are incomplete (lost, flagged or out of order
+    #: from the flight before touch-down to lift-off and the look-ahead) is
+    #: left out of the composition, envelopes and plots unless this is set.
+    include_flagged: bool = False
 
     def __post_init__(self) -> None:
         FilterSpans(self.encoder_span, self.force_span)  # checks the spans
@@ -160,6 +164,10 @@ class AnalysisSettings:
         object.__setattr__(
             self, "encoder_internal_rate_hz", internal_rate(self.encoder_internal_rate_hz)
         )
+        if not isinstance(self.include_flagged, bool):
+            raise SettingsError(
+                f"include_flagged must be true or false, got {self.include_flagged!r}"
+            )
         if isinstance(self.damper_setups, str) or not all(
             isinstance(name, str) for name in self.damper_setups
         ):

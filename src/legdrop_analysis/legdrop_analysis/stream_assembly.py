@@ -40,16 +40,26 @@ FLAGGED_LOG_LENGTH = 100000
 
 @dataclass(frozen=True)
 class Losses:
-    """What a stream lost inside a time window."""
+    """What a stream lost inside a time window: gaps and the samples missing
+    in them, samples flagged unusable, and samples that came twice, out of
+    order or with a stamp that did not increase (dropped)."""
 
     gaps: int = 0
     missing: int = 0
     flagged: int = 0
+    out_of_order: int = 0
 
     def __add__(self, other: Losses) -> Losses:
         return Losses(
-            self.gaps + other.gaps, self.missing + other.missing, self.flagged + other.flagged
+            self.gaps + other.gaps,
+            self.missing + other.missing,
+            self.flagged + other.flagged,
+            self.out_of_order + other.out_of_order,
         )
+
+    @property
+    def whole(self) -> bool:
+        return not (self.gaps or self.flagged or self.out_of_order)
 
 
 class SampleSeries:
@@ -64,6 +74,7 @@ class SampleSeries:
         self._stop = 0
         self.dropped_stamps = 0
         self._flagged: deque[float] = deque(maxlen=FLAGGED_LOG_LENGTH)
+        self._dropped: deque[float] = deque(maxlen=FLAGGED_LOG_LENGTH)
 
     # ------------------------------------------------------------------ input
 
@@ -72,6 +83,8 @@ class SampleSeries:
         fresh = self.health.update(table)
         if not len(table):
             return 0
+        if not fresh.all():
+            self._dropped.extend(table[~fresh, STAMP].tolist())
         rows = table[fresh]
         flagged = (rows[:, FLAGS].astype(np.int64) & self.stream.unusable_flags) != 0
         if flagged.any():
@@ -85,6 +98,7 @@ class SampleSeries:
         increasing = t > np.maximum.accumulate(np.concatenate(([last], t[:-1])))
         if not increasing.all():
             self.dropped_stamps += int((~increasing).sum())
+            self._dropped.extend(rows[~increasing, STAMP].tolist())
             rows = rows[increasing]
             t = rows[:, STAMP]
         n = len(rows)
@@ -143,10 +157,11 @@ class SampleSeries:
         return t[i0:i1].copy(), self.v[i0:i1].copy()
 
     def losses(self, t0: float, t1: float) -> Losses:
-        """Gaps that overlap [t0, t1] and flagged samples inside it."""
+        """Gaps that overlap [t0, t1], flagged and dropped samples inside it."""
         gaps = [g for g in self.health.gap_log if g.stamp_after >= t0 and g.stamp_before <= t1]
         flagged = sum(1 for s in self._flagged if t0 <= s <= t1)
-        return Losses(len(gaps), sum(g.missing for g in gaps), flagged)
+        dropped = sum(1 for s in self._dropped if t0 <= s <= t1)
+        return Losses(len(gaps), sum(g.missing for g in gaps), flagged, dropped)
 
     def gaps_between(self, t0: float, t1: float) -> list[Gap]:
         return [g for g in self.health.gap_log if g.stamp_after >= t0 and g.stamp_before <= t1]
@@ -157,3 +172,5 @@ class SampleSeries:
         self._start += cut
         while self._flagged and self._flagged[0] < t_keep:
             self._flagged.popleft()
+        while self._dropped and self._dropped[0] < t_keep:
+            self._dropped.popleft()

@@ -30,7 +30,8 @@ min_flight_s, slow_speed_mps, rest_s, max_contact_s, encoder_internal_rate_hz
 (``auto``: the encoder's sample-and-hold, rate and phase found in the data;
 a number forces the rate, e.g. ``-p encoder_internal_rate_hz:=10400.0``;
 ``0`` = reads are instantaneous), force_alignment, force_lag_s,
-force_lag_history, setup, orifice, mode
+force_lag_history, include_flagged (drops with incomplete samples count in
+compositions made from legdrop/drop), setup, orifice, mode
 ("" = from the condition / the touch-down speed), report_period_s,
 idle_exit_s (0 = never; otherwise finish the open contact and exit once the
 streams have been silent this long after data came).
@@ -121,12 +122,19 @@ _PARAMETERS: dict[str, tuple[Any, str, str | None]] = {
         "setups of isolated damper drops, comma-separated (legdrop-analyze --damper-setup)",
         "damper_setups",
     ),
+    "include_flagged": (
+        False,
+        "drops with lost, flagged or out-of-order samples count in compositions"
+        " (they are WARN either way)",
+        "include_flagged",
+    ),
     "report_period_s": (1.0, "/diagnostics period", None),
     "idle_exit_s": (0.0, "exit once the streams are silent this long; 0 = never", None),
 }
 _INTS = ("encoder_span_samples", "force_span_samples", "force_lag_history")
 _STRINGS = ("filter_preset", "setup", "orifice", "mode", "force_alignment", "damper_setups")
 _SIGNED = ("force_lag_s",)
+_BOOLS = ("include_flagged",)
 #: a string ("auto") or a number: a ROS parameter of either type
 _TEXT_OR_NUMBER = ("encoder_internal_rate_hz",)
 
@@ -136,7 +144,10 @@ def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
     fields: dict[str, Any] = {}
     for name, (_, _, field) in _PARAMETERS.items():
         value = values[name]
-        if name in _TEXT_OR_NUMBER:
+        if name in _BOOLS:
+            if not isinstance(value, bool):
+                raise ValueError(f"parameter {name} must be true or false, got {value!r}")
+        elif name in _TEXT_OR_NUMBER:
             if isinstance(value, bool) or not isinstance(value, (str, int, float)):
                 raise ValueError(f"parameter {name} must be 'auto' or a number, got {value!r}")
         elif name in _STRINGS:
