@@ -185,8 +185,8 @@ def _analysed(encoder, force, **settings):
 def test_fit_takes_out_a_lag_of_the_force_stamps(setup):
     run, encoder, force = _campaign(setup)
     lag = 400e-6
-    reference = _analysed(encoder, force, setup=setup)  # no lag, no alignment
-    lagged = _analysed(encoder, _lagged(force, lag), setup=setup)
+    reference = _analysed(encoder, force, setup=setup, force_alignment="none")  # no lag
+    lagged = _analysed(encoder, _lagged(force, lag), setup=setup, force_alignment="none")
     aligned = _analysed(encoder, _lagged(force, lag), setup=setup, force_alignment="fit")
     assert len(reference) == len(lagged) == len(aligned) == len(run.drops)
     e_ref = np.array([r.figures["e_effective_j"] for r in reference])
@@ -197,17 +197,28 @@ def test_fit_takes_out_a_lag_of_the_force_stamps(setup):
     assert np.all(np.abs(e_lagged / e_ref - 1) > 0.04)
     # ... the fit finds it to tens of microseconds, and the energies come back
     np.testing.assert_allclose(applied, lag, atol=80e-6)
+    # (once ten fits agree, only one contact in ten is fitted)
     own = np.array([r.figures["force_lag_fit_s"] for r in aligned])
+    own = own[own != None].astype(float)  # noqa: E711 - the figures' None
+    assert len(own) >= 2
     np.testing.assert_allclose(own, lag, atol=100e-6)
     np.testing.assert_allclose(e_aligned, e_ref, rtol=0.03)
-    assert abs(np.mean(e_aligned / e_ref - 1)) < 0.01
+    # The pooled lag is one value for the recording, with its stated standard
+    # uncertainty: it is within three of them of the lag put on, and the
+    # energies' mean within what that uncertainty moves them by (the loops'
+    # sensitivity to the lag measured here, from the drops with it left in).
+    std = np.array([r.figures["force_lag_std_s"] for r in aligned])
+    assert np.all(np.abs(applied - lag) <= 3 * std + 5e-6), (applied - lag, std)
+    sensitivity = np.abs(e_lagged / e_ref - 1) / lag  # per second of lag
+    allowed = 3 * float(np.mean(sensitivity * std)) + 0.002
+    assert abs(np.mean(e_aligned / e_ref - 1)) < min(allowed, 0.03)
     assert all(r.figures["force_lag_from"].startswith("fit: ") for r in aligned)
 
 
 def test_fixed_moves_every_force_stamp_by_the_lag_given():
     _, encoder, force = _campaign("hydraulic_1214H", trials=2)
     lag = -250e-6
-    reference = _analysed(encoder, force, setup="hydraulic_1214H")
+    reference = _analysed(encoder, force, setup="hydraulic_1214H", force_alignment="none")
     fixed = _analysed(
         encoder, _lagged(force, lag), setup="hydraulic_1214H",
         force_alignment="fixed", force_lag_s=lag,

@@ -307,7 +307,8 @@ class DropAnalyser:
         incomplete = incompleteness(check_e, check_f, (ENCODER.rate_hz, FORCE.rate_hz))
         if incomplete:
             warnings.append(
-                f"incomplete samples from the flight before touch-down to lift-off: {incomplete};"
+                f"samples lost or unusable from the flight before touch-down to lift-off:"
+                f" {incomplete};"
                 + (" kept in" if s.include_flagged else " left out of")
                 + " the composition and plots"
                 + ("" if s.include_flagged else " (include_flagged takes it in)")
@@ -369,9 +370,9 @@ def _timing_figures(clock: ClockEstimate, lag: ForceLag) -> dict[str, object]:
         "force_lag_std_s": plain_value(lag.std_s),
         "force_lag_from": lag.source,
     }
-    if fit is not None:
-        figures["force_lag_fit_s"] = plain_value(fit.lag_s)
-        figures["force_lag_fit_std_s"] = plain_value(fit.std_s)
-        figures["force_lag_fit_mass_kg"] = plain_value(fit.mass_kg)
-        figures["force_lag_fit_refused"] = None if fit.ok else fit.reason
+    # (a contact the lag was not fitted on has all four None)
+    figures["force_lag_fit_s"] = plain_value(fit.lag_s) if fit else None
+    figures["force_lag_fit_std_s"] = plain_value(fit.std_s) if fit else None
+    figures["force_lag_fit_mass_kg"] = plain_value(fit.mass_kg) if fit else None
+    figures["force_lag_fit_refused"] = None if fit is None or fit.ok else fit.reason
     return figures

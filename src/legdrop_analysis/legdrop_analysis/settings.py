@@ -99,8 +99,9 @@ class AnalysisSettings:
     #: is fitted from F = m (y'' + g) and the recording's accepted fits so
     #: far (this contact's included) are pooled into one lag with its
     #: uncertainty (``force_lag_history`` > 0: only the last that many);
-    #: before any fit is accepted, ``force_lag_s`` (with a warning).
-    force_alignment: str = "none"
+    #: before any fit is accepted, ``force_lag_s`` (with a warning). "fit" is
+    #: the default: the bench's USB path has a lag nobody knows beforehand.
+    force_alignment: str = "fit"
     force_lag_s: float = 0.0
     force_lag_history: int = 0
     #: A drop whose samples are incomplete (lost, flagged or out of order
