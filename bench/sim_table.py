@@ -13,7 +13,7 @@ Prints, in one run:
   reference (tolerances 1000 times tighter), over the same drops;
 - the load average before and after (the machine is shared).
 
-Targets (issue 3): the table in under 2 s, at least 200 times faster per
+Targets: the table in under 2 s, at least 200 times faster per
 drop than the original settings, differences below 0.01 mJ.
 
     .venv/bin/python bench/sim_table.py [--drops N]
