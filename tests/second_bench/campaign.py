@@ -25,6 +25,7 @@ from second_bench.legs import DROP_MASS_KG, Foot, Knee
 from second_bench.motion import (
     ContactTruth,
     Piece,
+    evaluate,
     foot_free_drop,
     hand_move,
     hold,
@@ -81,14 +82,7 @@ class Campaign:
 
     def hip_and_force(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """True hip height (m) and plate force (N) at times ``t`` (clamped to the campaign)."""
-        t = np.clip(np.asarray(t, dtype=float), self.pieces[0].t0, self.t_end)
-        starts = np.array([p.t0 for p in self.pieces])
-        which = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(self.pieces) - 1)
-        hip, force = np.empty(len(t)), np.empty(len(t))
-        for k in np.unique(which):
-            sel = which == k
-            hip[sel], force[sel] = self.pieces[k].signal(t[sel])
-        return hip, force
+        return evaluate(self.pieces, t)
 
     def record(
         self,

@@ -20,8 +20,9 @@ The 15 g foot (:class:`Foot`) adds two parts the paper's model has not:
   pulling). Hertz gives K = (4/3) E* sqrt(R): a sole of radius R = 15 mm and
   Young's modulus 3 MPa (a shore-55A rubber; E* = E / (1 - 0.5^2)) has
   K = 6.5e5 N/m^1.5, so it sinks 0.85 mm under 16 N (four body weights).
-  For small a d', a is about (1 - e) / v: a = 0.18 s/m gives a restitution
-  e of about 0.7 at the reference touch-down speed 1.66 m/s, a soft rubber's.
+  The foot alone, dropped on it at the reference touch-down speed 1.66 m/s,
+  rebounds with a restitution of 0.77 for a = 0.18 s/m (soft rubbers: 0.6
+  to 0.8), after a pulse of 2.7 ms.
   Why Hertz and not a linear pad: a rounded sole's contact area grows with
   the load, so its stiffness does too; its force rises from zero without a
   step, as a Kelvin-Voigt pad's would not;

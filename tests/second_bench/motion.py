@@ -93,6 +93,19 @@ class Motion:
     hip_end_m: float
 
 
+def evaluate(pieces: list[Piece], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hip height (m) and plate force (N) of consecutive ``pieces`` at times
+    ``t``, clamped to their span."""
+    t = np.clip(np.asarray(t, dtype=float), pieces[0].t0, pieces[-1].t1)
+    starts = np.array([p.t0 for p in pieces])
+    which = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(pieces) - 1)
+    hip, force = np.empty(len(t)), np.empty(len(t))
+    for k in np.unique(which):
+        sel = which == k
+        hip[sel], force[sel] = pieces[k].signal(t[sel])
+    return hip, force
+
+
 def flight(t0: float, t1: float, y0: float, v0: float) -> Piece:
     def signal(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         dt = t - t0
@@ -271,12 +284,7 @@ def foot_free_drop(
         raise ValueError("a Coulomb damper with a foot of mass is not modelled (it chatters)")
     mh, mf = mass_kg - foot.mass_kg, foot.mass_kg
     l0, reduced = knee.rest_length_m, mh * mf / mass_kg
-
-    def rhs(t, s):
-        yh, vh, yf, vf, _ = s
-        f_leg = leg_force_at(knee, foot, mh, yh - yf, vh - vf)
-        f_pad = foot.sole_force_at(-yf, -vf)
-        return [vh, f_leg / mh - G, vf, (f_pad - f_leg) / mf - G, -f_pad * vh]
+    rhs = foot_equations(knee, foot, mh)
 
     def settled_after(t_struck: float):
         def settled(t, s):  # negative once the foot is off the sole and rests on its stop
@@ -304,6 +312,20 @@ def foot_free_drop(
     rise = v / G
     pieces.append(flight(t, t + rise, y_foot + l0, v))
     return Motion(pieces, truths, t + rise, y_foot + l0 + v * v / (2 * G))
+
+
+def foot_equations(knee: Knee, foot: Foot, hip_mass_kg: float):
+    """Right-hand side of hip and foot: state (y_hip, v_hip, y_foot, v_foot, W),
+    y_foot the sole's lowest point above the plate, W the loop integral."""
+    mh, mf = hip_mass_kg, foot.mass_kg
+
+    def rhs(t, s):
+        yh, vh, yf, vf, _ = s
+        f_leg = leg_force_at(knee, foot, mh, yh - yf, vh - vf)
+        f_pad = foot.sole_force_at(-yf, -vf)
+        return [vh, f_leg / mh - G, vf, (f_pad - f_leg) / mf - G, -f_pad * vh]
+
+    return rhs
 
 
 def _foot_signal(sol, foot: Foot) -> Signal:
