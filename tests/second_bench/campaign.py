@@ -68,7 +68,9 @@ class Plan:
     height_m: float = 0.14  # the condition's release height
     height_spread_m: float = 0.003  # each trial's height within +- this of it
     bounces: int = 1
-    slow_depth_m: float = 0.068  # beyond the free drops' compression
+    #: A slow drop is pressed this much (times 1 to 1.5) beyond the deepest
+    #: free drop of its setup, as a researcher presses past it to cut the loop.
+    slow_beyond_m: float = 0.005
     slow_above_m: float = 0.02  # where a slow stroke starts, above touch-down
     seed: int = 0
 
@@ -163,6 +165,9 @@ def build(plan: Plan) -> Campaign:
                 motion = foot_free_drop(setup.knee, setup.foot, height, t, bounces=plan.bounces)
             _take(motion, setup, trial, pieces, truths)
             t, y = motion.t_end, motion.hip_end_m
+        deepest = max(
+            (tr.max_compression_m for tr in truths if tr.setup == setup.name), default=0.065
+        )
         if plan.slow_trials:
             conditions.append((t + 0.1, condition_json(setup, "slow", plan.height_m)))
         for trial in range(1, plan.slow_trials + 1):
@@ -171,7 +176,7 @@ def build(plan: Plan) -> Campaign:
             wait(rng.uniform(0.3, 0.6))
             motion = slow_drop(
                 setup.knee, setup.foot, t, above_m=above,
-                depth_m=plan.slow_depth_m * rng.uniform(1.0, 1.05),
+                depth_m=deepest + plan.slow_beyond_m * rng.uniform(1.0, 1.5),
                 down_s=rng.uniform(0.8, 1.2), up_s=rng.uniform(0.8, 1.2),
             )  # fmt: skip
             _take(motion, setup, trial, pieces, truths)

@@ -1,0 +1,306 @@
+"""legdrop-analyze on benches nobody modelled: the second generator's drops.
+
+Bags of tests/second_bench (the paper's knee law with a massless foot, and
+a 15 g foot on a rubber sole; the AS5311 without a sample-and-hold, with one
+at 10.4 kHz, with its clock 8 % slow, 8 % fast or drifting; the force
+channel's 10-bit ADC, noise, lag and lost samples) analysed by
+``legdrop-analyze BAG --json``, told nothing about the sensors, against the
+truth of the physics. The targets are the specification's: E_effective of
+every first contact within 1 % or 1.5 mJ (the larger) noise-free, setup
+means within that with noise, every drop within its stated uncertainty.
+A check the analysis does not meet yet is a strict expected failure whose
+reason holds the figure measured: the mark goes the day it passes.
+The many-drop statistics are bench/unmodelled_accuracy.py's.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from second_bench.bags import write_bag
+from second_bench.campaign import SETUPS, STAMP0, Campaign, Plan, build
+from second_bench.scoring import UNCERTAINTY, Scored, analyze, match
+from second_bench.sensors import TIMINGS, sensors
+
+MASSLESS = ("viscous", "coulomb", "spring_only")
+FEET = ("foot_viscous", "foot_spring_only")
+NOISY = (*MASSLESS, "foot_viscous")
+TRIALS = 3
+ENERGIES = ("e_effective_j", "e_loading_j", "e_return_j")
+
+
+class Bench:
+    """Campaigns and their analysed bags, made once per test run."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self._campaigns: dict[tuple[str, ...], Campaign] = {}
+        self._analysed: dict[tuple, dict] = {}
+
+    def campaign(self, setups: tuple[str, ...], slow: int = 0) -> Campaign:
+        key = (*setups, str(slow))
+        if key not in self._campaigns:
+            plan = Plan(
+                tuple(SETUPS[s] for s in setups), free_trials=TRIALS, slow_trials=slow, seed=7
+            )
+            self._campaigns[key] = build(plan)
+        return self._campaigns[key]
+
+    def analysed(self, setups: tuple[str, ...], timing: str, *, noisy: bool, lag_s: float = 0.0):
+        """(campaign, legdrop-analyze's JSON) of the setups' bag, recorded with these sensors."""
+        key = (setups, timing, noisy, lag_s)
+        if key not in self._analysed:
+            campaign = self.campaign(setups)
+            recording = campaign.record(*sensors(timing, noisy=noisy, lag_s=lag_s), seed=11)
+            name = f"{'-'.join(setups)}-{timing}-{'noisy' if noisy else 'clean'}-{lag_s}"
+            storage = "sqlite3" if noisy else "mcap"
+            bag = write_bag(self.folder / name, recording, storage=storage)
+            self._analysed[key] = (campaign, analyze(bag))
+        return self._analysed[key]
+
+    def scored(self, setups, timing, *, noisy, setup=None, lag_s=0.0) -> list[Scored]:
+        campaign, out = self.analysed(setups, timing, noisy=noisy, lag_s=lag_s)
+        truths = [t for t in campaign.first_contacts() if setup in (None, t.setup)]
+        return match(truths, out["drops"])
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory) -> Bench:
+    return Bench(tmp_path_factory.mktemp("unmodelled"))
+
+
+def report(scored: list[Scored]) -> str:
+    return "; ".join(s.describe() for s in scored)
+
+
+def xfail(reason: str):
+    return pytest.mark.xfail(strict=True, reason=reason)
+
+
+#: The checks the analysis does not meet today (encoder_internal_rate_hz
+#: 10400 and no force lag assumed), with the figures these tests measured:
+#: each trial's error of E_effective, or the setup's mean error.
+NOT_MET = {
+    "clean[viscous-no_hold]": "trials +0.60, -4.72, -4.53 mJ of 151-154 mJ",
+    "clean[viscous-fast8]": "trials -0.87, -1.54, -3.03 mJ of 151-154 mJ",
+    "clean[viscous-drift]": "trials -0.56, -5.33, -3.89 mJ of 151-154 mJ",
+    "clean[coulomb-no_hold]": "trials +0.12, -1.21, -2.52 mJ of 174-175 mJ",
+    "clean[coulomb-slow8]": "trials +5.07, -0.94, +0.21 mJ of 174-175 mJ",
+    "clean[coulomb-fast8]": "trials +2.40, +0.68, -3.21 mJ of 174-175 mJ",
+    "clean[coulomb-drift]": "trials +2.61, -1.94, +0.05 mJ of 174-175 mJ",
+    "clean[spring_only-no_hold]": "trials -3.67, -3.12, -3.61 mJ of 0 mJ",
+    "clean[spring_only-fast8]": "trials -1.10, -0.60, -2.14 mJ of 0 mJ",
+    "clean[spring_only-drift]": "trials -0.95, -0.65, -1.97 mJ of 0 mJ",
+    "lag[viscous-0.2ms]": "trials -8.10, -7.95, -8.78 mJ of 151-154 mJ",
+    "lag[viscous-0.8ms]": "trials -34.15, -41.18, -40.53 mJ of 151-154 mJ",
+    "lag[coulomb-0.2ms]": "trials -9.40, -9.15, -8.48 mJ of 174-175 mJ",
+    "lag[coulomb-0.8ms]": "trials -36.84, -39.48, -40.89 mJ of 174-175 mJ",
+    "foot[foot_viscous]": f"no {UNCERTAINTY} yet; errors -6.59 to +30.27 mJ of 187 mJ",
+    "foot[foot_spring_only]": f"no {UNCERTAINTY} yet; errors -6.93 to +6.97 mJ of 48 mJ",
+    "noisy[viscous-no_hold]": "mean -4.18 mJ of 152 mJ",
+    "noisy[viscous-fast8]": "mean -1.96 mJ of 152 mJ",
+    "noisy[viscous-drift]": "mean -3.75 mJ of 152 mJ",
+    "noisy[coulomb-no_hold]": "mean -3.01 mJ of 174 mJ",
+    "noisy[coulomb-slow8]": "mean +2.49 mJ of 174 mJ",
+    "noisy[spring_only-no_hold]": "mean -4.23 mJ of 0 mJ",
+    "noisy[spring_only-10.4kHz]": "mean -1.75 mJ of 0 mJ",
+    "noisy[spring_only-drift]": "mean -3.29 mJ of 0 mJ",
+    "noisy[foot_viscous-no_hold]": "mean -5.82 mJ of 187 mJ",
+    "noisy[foot_viscous-slow8]": "mean -2.04 mJ of 187 mJ",
+    "noisy[foot_viscous-drift]": "mean +10.40 mJ of 187 mJ (one trial +34.76 mJ)",
+    "noisy_3_5": f"no {UNCERTAINTY} yet; 60 noisy drops, errors up to 34.76 mJ",
+    "noisy_rms": f"no {UNCERTAINTY} yet; 60 noisy drops, error RMS 5.98 mJ",
+}
+
+
+def case(group: str, *values, id: str):
+    """A parameter set, a strict expected failure when NOT_MET lists it."""
+    reason = NOT_MET.get(f"{group}[{id}]")
+    return pytest.param(*values, id=id, marks=[xfail(reason)] if reason else [])
+
+
+# ------------------------------------------------------------ noise-free
+
+
+NOISE_FREE_CASES = [
+    case("clean", leg, timing, id=f"{leg}-{timing}") for leg in MASSLESS for timing in TIMINGS
+]
+
+
+@pytest.mark.parametrize(("leg", "timing"), NOISE_FREE_CASES)
+def test_noise_free_massless_first_contacts_within_1_percent_or_1_5_mJ(bench, leg, timing):
+    scored = bench.scored(MASSLESS, timing, noisy=False, setup=leg)
+    assert len(scored) == TRIALS
+    assert all(s.within() for s in scored), report(scored)
+
+
+LAG_CASES = [
+    case("lag", leg, lag, id=f"{leg}-{lag * 1e3:.1f}ms")
+    for leg in ("viscous", "coulomb")
+    for lag in (0.2e-3, 0.8e-3)
+]
+
+
+@pytest.mark.parametrize(("leg", "lag_s"), LAG_CASES)
+def test_noise_free_first_contacts_within_1_percent_or_1_5_mJ_with_lagging_force_stamps(
+    bench, leg, lag_s
+):
+    scored = bench.scored(MASSLESS, "10.4kHz", noisy=False, setup=leg, lag_s=lag_s)
+    assert all(s.within() for s in scored), report(scored)
+
+
+@pytest.mark.parametrize("foot", [case("foot", foot, id=foot) for foot in FEET])
+def test_noise_free_foot_on_its_sole_within_its_stated_uncertainty(bench, foot):
+    for timing in TIMINGS:
+        scored = bench.scored(FEET, timing, noisy=False, setup=foot)
+        assert len(scored) == TRIALS
+        for s in scored:
+            assert s.uncertainty_j is not None, f"no {UNCERTAINTY} ({timing}: {report(scored)})"
+            assert abs(s.error_j) <= s.uncertainty_j, (timing, s.describe(), s.uncertainty_j)
+
+
+# ----------------------------------------------------------------- noisy
+
+
+NOISY_CASES = [
+    case("noisy", setup, timing, id=f"{setup}-{timing}") for setup in NOISY for timing in TIMINGS
+]
+
+
+def noisy_scored(bench: Bench, setup: str, timing: str) -> list[Scored]:
+    setups = MASSLESS if setup in MASSLESS else FEET
+    return bench.scored(setups, timing, noisy=True, setup=setup)
+
+
+@pytest.mark.parametrize(("setup", "timing"), NOISY_CASES)
+def test_noisy_setup_mean_within_1_percent_or_1_5_mJ(bench, setup, timing):
+    scored = noisy_scored(bench, setup, timing)
+    errors = [s.error_j for s in scored]
+    assert len(errors) == TRIALS and None not in errors, report(scored)
+    truth = float(np.mean([s.truth.e_effective_j for s in scored]))
+    mean_error = float(np.mean(errors))
+    assert abs(mean_error) <= max(0.01 * abs(truth), 1.5e-3), (
+        f"mean error {mean_error * 1e3:+.2f} mJ of {truth * 1e3:.1f} mJ: {report(scored)}"
+    )
+
+
+def all_noisy(bench: Bench) -> list[Scored]:
+    return [s for setup in NOISY for timing in TIMINGS for s in noisy_scored(bench, setup, timing)]
+
+
+@xfail(NOT_MET["noisy_3_5"])
+def test_noisy_drops_within_3_5_of_their_stated_uncertainty(bench):
+    for s in all_noisy(bench):
+        assert s.uncertainty_j is not None, f"no {UNCERTAINTY}: {s.describe()}"
+        assert abs(s.error_j) <= 3.5 * s.uncertainty_j, (s.describe(), s.uncertainty_j)
+
+
+@xfail(NOT_MET["noisy_rms"])
+def test_noisy_error_over_uncertainty_has_an_rms_between_0_7_and_1_4(bench):
+    scored = all_noisy(bench)
+    assert all(s.uncertainty_j for s in scored), f"no {UNCERTAINTY}"
+    ratio = np.array([s.error_j / s.uncertainty_j for s in scored])
+    rms = math.sqrt(float(np.mean(ratio**2)))
+    assert 0.7 <= rms <= 1.4, f"RMS of error / uncertainty {rms:.2f} over {len(ratio)} drops"
+
+
+# --------------------------------------------------------- lost samples
+
+
+@pytest.fixture(scope="module")
+def lossy(tmp_path_factory):
+    """A viscous session whose second free drop loses 40 ms of force and
+    third 10 ms of encoder samples inside their contacts, and whose first
+    slow drop 40 ms of force at its deepest: (campaign, JSON)."""
+    campaign = build(Plan((SETUPS["viscous"],), free_trials=3, slow_trials=2, seed=7))
+    free, slow = campaign.first_contacts("free"), campaign.first_contacts("slow")
+    recording = campaign.record(
+        *sensors("10.4kHz", noisy=False),
+        seed=11,
+        force_gaps=((free[1].t_touch_down_s + 0.03, 0.04), (slow[0].t_mid_stance_s, 0.04)),
+        encoder_gaps=((free[2].t_touch_down_s + 0.05, 0.01),),
+    )
+    bag = write_bag(tmp_path_factory.mktemp("lossy") / "bag", recording)
+    return campaign, analyze(bag)
+
+
+def test_drop_with_lost_samples_inside_its_contact_is_reported_warn(lossy):
+    campaign, out = lossy
+    scored = match(campaign.first_contacts("free") + campaign.first_contacts("slow"), out["drops"])
+    levels = [s.drop["level"] for s in scored]
+    assert levels == ["OK", "WARN", "WARN", "WARN", "OK"], report(scored)
+    for k in (1, 2, 3):
+        assert "lost" in scored[k].drop["message"], scored[k].drop["message"]
+
+
+@xfail(
+    "lost samples are reported WARN but counted:"
+    " e_effective_n 3 (1 clean), e_cfriction_n 2 (1 clean)"
+)
+def test_drop_with_lost_samples_is_left_out_of_the_composition(lossy):
+    campaign, out = lossy
+    scored = match(campaign.first_contacts("free"), out["drops"])
+    (row,) = [r for r in out["composition"] if r["setup"] == "viscous"]
+    assert row["e_effective_n"] == 1 and row["e_cfriction_n"] == 1, row
+    assert row["e_effective_j"] == scored[0].drop["e_effective_j"]
+
+
+# ---------------------------------------------- the command and the node
+
+
+def test_the_command_reads_mcap_and_sqlite3_alike(bench, tmp_path):
+    campaign = bench.campaign(MASSLESS)
+    recording = campaign.record(*sensors("drift", noisy=True), seed=2)
+    outs = [
+        analyze(write_bag(tmp_path / storage, recording, storage=storage), subprocess=True)
+        for storage in ("mcap", "sqlite3")
+    ]
+    drops = [[{k: v for k, v in d.items() if k != "bag"} for d in out["drops"]] for out in outs]
+    assert len(drops[0]) == 2 * TRIALS * len(MASSLESS) and drops[0] == drops[1]
+
+
+def figures_of_message(msg) -> dict:
+    from legdrop_analysis.drop_messages import figures_of
+
+    return figures_of(msg.status[0] if hasattr(msg, "status") else msg)
+
+
+def test_live_node_gives_the_figures_of_legdrop_analyze_within_0_1_mJ(make_node, launch, tmp_path):
+    from legdrop_daq.contract import DROP_TOPIC, RESULT_QOS, rclpy_qos, topic_spec
+    from legdrop_daq.record import message_class
+    from legdrop_daq.ros_sandbox import spin_until
+
+    campaign = build(Plan((SETUPS["coulomb"],), free_trials=2, slow_trials=1, seed=5))
+    recording = campaign.record(*sensors("slow8", noisy=True), seed=3)
+    bag = write_bag(tmp_path / "bag", recording)
+    offline = analyze(bag, subprocess=True)["drops"]
+    assert len(offline) == 5  # two free drops of two contacts, one slow drop
+    listener = make_node("unmodelled_listener")
+    live: list[dict] = []
+    listener.create_subscription(
+        message_class(topic_spec(DROP_TOPIC).msgtype), DROP_TOPIC,
+        lambda m: live.append(figures_of_message(m)), rclpy_qos(RESULT_QOS),
+    )  # fmt: skip
+    node = launch("analysis_node", "--ros-args", "-p", "use_sim_time:=true")
+    started = time.monotonic()
+    player = launch(
+        "legdrop-play", str(bag), "--clock", "--wait-for-subscribers", "1", "--delay", "1.0"
+    )
+    spin_until([listener], lambda: player.process.poll() is not None, 120.0)
+    assert player.wait(timeout=5) == 0, player.output()
+    spin_until([listener], lambda: len(live) >= len(offline), 15.0)
+    node.stop()
+    assert len(live) == len(offline), (node.output(), time.monotonic() - started)
+    by_time = {round(d["t_touch_down_s"] - STAMP0, 3): d for d in live}
+    for want in offline:
+        got = by_time[round(want["t_touch_down_s"] - STAMP0, 3)]
+        assert got["bounce"] == want["bounce"] and got["mode"] == want["mode"]
+        for key in ENERGIES:
+            if want[key] is None:
+                assert got[key] is None
+            else:
+                assert abs(got[key] - want[key]) <= 1e-4, (key, got[key], want[key])
