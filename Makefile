@@ -1,4 +1,5 @@
-# legdrop: `make demo` runs the demo, `make test` the whole test suite.
+# legdrop: `make demo` runs the demo, `make test` the test suite, `make
+# test-bench` the long campaigns through the real nodes.
 # Both call `make setup` first, which creates .venv and installs everything
 # into it (no root needed); it does nothing when nothing changed.
 
@@ -10,7 +11,7 @@ SETUP_STAMP := $(VENV)/.legdrop-setup
 SETUP_INPUTS := Makefile requirements.txt \
 	$(foreach p,$(PACKAGES),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 
-.PHONY: setup demo test clean firmware firmware-toolchain
+.PHONY: setup demo test test-bench clean firmware firmware-toolchain
 
 setup: $(SETUP_STAMP)
 
@@ -26,6 +27,11 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)
+
+# The long emulated-bench campaigns through the real nodes (tests marked
+# campaign, left out of `make test`).
+test-bench: setup
+	$(PY) -m pytest -m campaign $(PYTEST_ARGS)
 
 clean:
 	rm -rf $(VENV) build install log .pytest_cache $(FIRMWARE_DIR)/build

@@ -39,6 +39,17 @@ def pytest_configure(config: pytest.Config) -> None:
     os.environ.update(env)
 
 
+#: Modules of long campaigns through the real nodes: `make test-bench` runs
+#: them (pytest -m campaign), `make test` leaves them out (pytest.ini).
+CAMPAIGN_MODULES = ("test_emulated_bench.py", "test_bench_record_replay.py")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.path.name in CAMPAIGN_MODULES:
+            item.add_marker(pytest.mark.campaign)
+
+
 def pytest_report_header(config: pytest.Config) -> str:
     return (
         f"ROS 2 sandbox: ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')},"
