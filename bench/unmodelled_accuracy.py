@@ -82,13 +82,13 @@ def stats(scored: list[Scored]) -> dict[str, str]:
         else "-"
     )
     warn = sum(1 for s in found if s.drop["level"] != "OK")
-    n = f"{len(found)}" + (f" ({missing} missing)" if missing else "")
     return {
-        "n": n,
+        "n": f"{len(found)}" + (f" ({missing} missing)" if missing else ""),
         "mean": cell(float(err.mean()), float(truth.mean())),
         "worst": cell(float(err[worst]), float(truth[worst])),
         "rms": rms,
         "warn": str(warn),
+        "short": f"{err.mean() * 1e3:+.1f} / {err[worst] * 1e3:+.1f}",
     }
 
 
@@ -105,11 +105,13 @@ def main(argv: list[str] | None = None) -> int:
           " RMS err/u | WARN |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|")
     workdir = Path(tempfile.mkdtemp(prefix="unmodelled-"))
+    timings, noises = args.timings.split(","), args.noise.split(",")
+    compact: dict[tuple[str, str], dict[str, str]] = {}
     for name in args.setups.split(","):
         plan = Plan((SETUPS[name],), free_trials=args.trials, slow_trials=args.slow, seed=args.seed)
         campaign = build(plan)
-        for timing in args.timings.split(","):
-            for noise in args.noise.split(","):
+        for timing in timings:
+            for noise in noises:
                 enc, frc = sensors(timing, noisy=noise == "on", lag_s=args.lag_ms * 1e-3)
                 recording = campaign.record(enc, frc, seed=args.seed)
                 bag = write_bag(
@@ -122,12 +124,21 @@ def main(argv: list[str] | None = None) -> int:
                     if not truths:
                         continue
                     row = stats(match(truths, drops))
+                    if mode == "free":
+                        compact.setdefault((name, noise), {})[timing] = row.get("short", "-")
                     print(
                         f"| {name} | {mode} | {timing} | {noise} | {row['n']} | {row['mean']}"
                         f" | {row['worst']} | {row['rms']} | {row['warn']} |",
                         flush=True,
                     )
     shutil.rmtree(workdir, ignore_errors=True)
+    print()
+    print("free drops' first contacts, mean / worst error of E_effective (mJ):")
+    print()
+    print("| setup | noise | " + " | ".join(timings) + " |")
+    print("|---|---|" + "---|" * len(timings))
+    for (name, noise), cells in compact.items():
+        print(f"| {name} | {noise} | " + " | ".join(cells[t] for t in timings) + " |")
     print()
     print(f"load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())};"
           f" {time.monotonic() - started:.0f} s")  # fmt: skip

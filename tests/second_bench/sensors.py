@@ -168,7 +168,7 @@ TIMINGS = {
     "fast8": (NOMINAL_INTERNAL_HZ * 1.08, None),
     "drift": (NOMINAL_INTERNAL_HZ * 0.96, NOMINAL_INTERNAL_HZ * 1.04),
 }
-#: The sensors' noise when "noisy" (the issue's figures): force 0.15 N RMS, encoder 0.6 um RMS.
+#: The sensors' noise when "noisy": force 0.15 N RMS (the amplifier and ADC), encoder 0.6 um RMS.
 FORCE_NOISE_N = 0.15
 ENCODER_NOISE_M = 0.6e-6
 
