@@ -55,7 +55,8 @@ class Bench:
         key = (setups, timing, noisy, lag_s)
         if key not in self._analysed:
             campaign = self.campaign(setups)
-            recording = campaign.record(*sensors(timing, noisy=noisy, lag_s=lag_s), seed=11)
+            seed = 11 + list(TIMINGS).index(timing)  # each timing its own noise
+            recording = campaign.record(*sensors(timing, noisy=noisy, lag_s=lag_s), seed=seed)
             name = f"{'-'.join(setups)}-{timing}-{'noisy' if noisy else 'clean'}-{lag_s}"
             storage = "sqlite3" if noisy else "mcap"
             bag = write_bag(self.folder / name, recording, storage=storage)
@@ -102,18 +103,20 @@ NOT_MET = {
     "foot[foot_viscous]": f"no {UNCERTAINTY} yet; errors -6.59 to +30.27 mJ of 187 mJ",
     "foot[foot_spring_only]": f"no {UNCERTAINTY} yet; errors -6.93 to +6.97 mJ of 48 mJ",
     "noisy[viscous-no_hold]": "mean -4.18 mJ of 152 mJ",
-    "noisy[viscous-fast8]": "mean -1.96 mJ of 152 mJ",
-    "noisy[viscous-drift]": "mean -3.75 mJ of 152 mJ",
+    "noisy[viscous-fast8]": "mean -2.21 mJ of 152 mJ",
+    "noisy[viscous-drift]": "mean -3.63 mJ of 152 mJ",
     "noisy[coulomb-no_hold]": "mean -3.01 mJ of 174 mJ",
-    "noisy[coulomb-slow8]": "mean +2.49 mJ of 174 mJ",
+    "noisy[coulomb-fast8]": "mean -1.97 mJ of 174 mJ",
     "noisy[spring_only-no_hold]": "mean -4.23 mJ of 0 mJ",
-    "noisy[spring_only-10.4kHz]": "mean -1.75 mJ of 0 mJ",
-    "noisy[spring_only-drift]": "mean -3.29 mJ of 0 mJ",
+    "noisy[spring_only-slow8]": "mean -1.92 mJ of 0 mJ",
+    "noisy[spring_only-fast8]": "mean -3.58 mJ of 0 mJ",
+    "noisy[spring_only-drift]": "mean -2.28 mJ of 0 mJ",
     "noisy[foot_viscous-no_hold]": "mean -5.82 mJ of 187 mJ",
-    "noisy[foot_viscous-slow8]": "mean -2.04 mJ of 187 mJ",
-    "noisy[foot_viscous-drift]": "mean +10.40 mJ of 187 mJ (one trial +34.76 mJ)",
-    "noisy_3_5": f"no {UNCERTAINTY} yet; 60 noisy drops, errors up to 34.76 mJ",
-    "noisy_rms": f"no {UNCERTAINTY} yet; 60 noisy drops, error RMS 5.98 mJ",
+    "noisy[foot_viscous-10.4kHz]": "mean -1.93 mJ of 187 mJ",
+    "noisy[foot_viscous-slow8]": "mean -2.22 mJ of 187 mJ",
+    "noisy[foot_viscous-drift]": "mean +9.58 mJ of 187 mJ (one trial +31.59 mJ)",
+    "noisy_3_5": f"no {UNCERTAINTY} yet; 60 noisy drops, errors up to 31.59 mJ",
+    "noisy_rms": f"no {UNCERTAINTY} yet; 60 noisy drops, error RMS 5.46 mJ",
 }
 
 

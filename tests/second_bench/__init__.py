@@ -3,8 +3,8 @@
 The analysis is judged against drops that neither its authors nor the
 simulator's bench model made: the physics and every sensor model here are
 written from DESIGN.md and the parts' datasheets, not from legdrop_sim.bench,
-legdrop_sim.sensors or legdrop_sim.campaign, and nothing here imports the
-analysis. One module per job:
+legdrop_sim.sensors or legdrop_sim.campaign, and only :mod:`scoring` (which
+runs it) touches the analysis. One module per job:
 
 - :mod:`second_bench.legs`: the paper's knee law (DESIGN.md 3), the 15 g
   foot's Hertzian rubber sole and the knee stop;
