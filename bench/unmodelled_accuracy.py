@@ -113,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
         for timing in timings:
             for noise in noises:
                 enc, frc = sensors(timing, noisy=noise == "on", lag_s=args.lag_ms * 1e-3)
-                recording = campaign.record(enc, frc, seed=args.seed)
+                noise_seed = args.seed + list(TIMINGS).index(timing)  # each timing its own noise
+                recording = campaign.record(enc, frc, seed=noise_seed)
                 bag = write_bag(
                     workdir / f"{name}-{timing}-{noise}", recording, storage=args.storage
                 )

@@ -153,11 +153,11 @@ def test_hold_returns_the_latest_internal_sample_and_its_clock_can_drift():
         rate_at = f0 + ((f1 or f0) - f0) * (reads - reads[0]) / (reads[-1] - reads[0])
         lag = reads - t_value
         assert lag.min() >= -1e-12 and np.all(lag < 1.0 / rate_at + 1e-9)
-        # sample n lies at phase n: the intervals between samples follow the rate
-        gaps = np.diff(t_value) / np.diff(sample).clip(1)
-        assert np.allclose(
-            gaps[np.diff(sample) > 0], 1.0 / rate_at[1:][np.diff(sample) > 0], rtol=1e-6
-        )
+        # sample n lies at phase n: a linear rate's mean over an interval is its midpoint's
+        mid = 0.5 * (t_value[1:] + t_value[:-1])
+        rate_mid = f0 + ((f1 or f0) - f0) * (mid - reads[0]) / (reads[-1] - reads[0])
+        phase_steps = np.diff(t_value) * rate_mid
+        assert np.allclose(phase_steps, np.diff(sample), rtol=0, atol=1e-6)
     # slower than the reads: reads of one internal sample repeat its value, noise included
     slow = EncoderModel(internal_rate_hz=5000.0, noise_m=1e-5)
     table = encoder_table(
