@@ -28,8 +28,8 @@ setup(
     license="BSD-3-Clause",
     entry_points={
         "console_scripts": [
-            "pattern_node = legdrop_sim.pattern_node:main",
-            "sim_node = legdrop_sim.sim_node:main",
+            "pattern_node = legdrop_sim.nodes.pattern_node:main",
+            "sim_node = legdrop_sim.nodes.sim_node:main",
             "legdrop-sim = legdrop_sim.cli:main",
             "legdrop-emulated-bench = legdrop_sim.emulated_bench:main",
         ],

@@ -30,18 +30,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
 from legdrop_daq.contract import DROP_MODES, Condition, ConditionError
-from legdrop_sim.bench import BenchError, HandMotion, hand_motion, simulate_fall
 from legdrop_sim.config import Setup, SimConfig, SimConfigError
 from legdrop_sim.drop import DropError
+from legdrop_sim.effects import BenchError
+from legdrop_sim.fall import simulate_fall
+from legdrop_sim.hand import HandMotion, hand_motion
 from legdrop_sim.leg import LegError
 from legdrop_sim.publication import Batcher, Frame
 from legdrop_sim.sensors import EncoderSampler
+from legdrop_sim.timeline import Span, Timeline, hold, read_streams
+from legdrop_sim.truth import DropTruth
 
 #: The campaign ends with the leg held still this long.
 END_HOLD_S = 1.0
@@ -49,114 +52,6 @@ END_HOLD_S = 1.0
 
 class CampaignError(ValueError):
     """A campaign that cannot be simulated as asked (the message says why)."""
-
-
-@dataclass(frozen=True)
-class DropTruth:
-    """The true figures of one drop (its first contact), from the model.
-
-    Times are campaign seconds (stream stamps minus the campaign's t0).
-    Energies of the first contact, touch-down to lift-off (or to rest when
-    the leg did not lift off), in joules:
-
-    - e_cfriction_j: dissipated by Coulomb friction (knee friction and the
-      damper's Coulomb part);
-    - e_impact_j: dissipated by the unsprung foot in its pad and the knee stop;
-    - e_viscous_j: dissipated by the viscous damper;
-    - e_dissipated_j: the sum of the three, the true mechanical energy lost;
-    - e_loop_j: the area of the work loop of the true signals, -integral of
-      F d(hip height) from touch-down to lift-off: what E_effective measures
-      without noise and filters; None without lift-off. It exceeds
-      e_dissipated_j by about m_foot v_TD^2 / 2 in a free drop (the plate
-      feels the foot being stopped while the hip moves on) and by the
-      spring energy that joint friction leaves in the leg at lift-off;
-    - e_impact_loop_j: e_loop_j - e_cfriction_j - e_viscous_j, the impact
-      term of the DESIGN.md 2 decomposition as the loop holds it.
-
-    Free drops: ``height_m`` is the foot clearance at release and
-    ``e_total_j`` = m g height_m. Slow drops have neither (the hand does
-    work); their touch-down speed is the hand's.
-    """
-
-    trial: int
-    setup: str
-    mode: str
-    mass_kg: float
-    height_m: float | None
-    e_total_j: float | None
-    t_start_s: float  # release (free) or the hand starting to lower the leg (slow)
-    t_touch_down_s: float
-    t_mid_stance_s: float
-    t_lift_off_s: float | None
-    lifted_off: bool
-    touch_down_speed_mps: float
-    lift_off_speed_mps: float | None
-    hip_at_touch_down_m: float
-    max_compression_m: float
-    peak_force_n: float
-    t_peak_force_s: float
-    e_dissipated_j: float
-    e_cfriction_j: float
-    e_impact_j: float
-    e_viscous_j: float
-    e_loop_j: float | None
-    e_impact_loop_j: float | None
-    contacts: int  # contacts until rest (bounces + 1); 1 for slow drops
-    t_rest_s: float | None  # when the leg came to rest; None if caught by hand or slow
-    t_end_s: float  # end of this trial's part of the timeline
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-@dataclass
-class _Span:
-    t0: float
-    t1: float
-    hip: Callable[[np.ndarray], np.ndarray]
-    force: Callable[[np.ndarray], np.ndarray]
-
-
-def _hold(t0: float, t1: float, hip: float, force: float) -> _Span:
-    return _Span(t0, t1, lambda t: np.full(len(t), hip), lambda t: np.full(len(t), force))
-
-
-class Timeline:
-    """The true hip height and ground force of a campaign, piece by piece in time."""
-
-    def __init__(self) -> None:
-        self._spans: list[_Span] = []
-        self._starts = np.empty(0)
-
-    def add(self, span: _Span) -> None:
-        if self._spans and abs(span.t0 - self._spans[-1].t1) > 1e-9:
-            raise CampaignError("internal: the timeline has a gap")
-        if span.t1 > span.t0:
-            self._spans.append(span)
-            self._starts = np.array([s.t0 for s in self._spans])
-
-    @property
-    def end_s(self) -> float:
-        return self._spans[-1].t1 if self._spans else 0.0
-
-    def _eval(self, t: np.ndarray | float, which: str) -> np.ndarray:
-        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
-        out = np.empty(len(t))
-        if not self._spans:
-            raise CampaignError("the timeline is empty")
-        idx = np.clip(np.searchsorted(self._starts, t, side="right") - 1, 0, len(self._spans) - 1)
-        for k in np.unique(idx):
-            mask = idx == k
-            span = self._spans[k]
-            tt = np.clip(t[mask], span.t0, span.t1)
-            out[mask] = getattr(span, which)(tt)
-        return out
-
-    def hip_height(self, t: np.ndarray | float) -> np.ndarray:
-        return self._eval(t, "hip")
-
-    def ground_force(self, t: np.ndarray | float) -> np.ndarray:
-        return self._eval(t, "force")
 
 
 @dataclass
@@ -294,7 +189,7 @@ class CampaignBuilder:
         trial = len(self.drops) + 1
         cfg = self.config
         hold_end = self._t + cfg.pause_s
-        self.timeline.add(_hold(self._t, hold_end, self._hip, 0.0))
+        self.timeline.add(hold(self._t, hold_end, self._hip, 0.0))
         try:
             if self.mode == "free":
                 truth = self._free_drop(trial, hold_end)
@@ -318,7 +213,7 @@ class CampaignBuilder:
             t_release_s=t_release,
             max_fall_s=cfg.max_fall_s,
         )
-        self.timeline.add(_Span(t_release, fall.t_end_s, fall.hip_height, fall.force))
+        self.timeline.add(Span(t_release, fall.t_end_s, fall.hip_height, fall.force))
         first = fall.first_contact()
         if first is None:
             raise CampaignError(f"trial {trial}: the leg never reached the plate")
@@ -326,7 +221,7 @@ class CampaignBuilder:
         y_rest = float(fall.final_state[0])
         t = fall.t_end_s
         if fall.settled:
-            self.timeline.add(_hold(t, t + cfg.rest_s, y_rest, fall.rest_force_n))
+            self.timeline.add(hold(t, t + cfg.rest_s, y_rest, fall.rest_force_n))
             t += cfg.rest_s
         # lifted back by hand (caught by hand first if it did not come to rest)
         next_hip = self._release_hip() if trial < self.trials else leg.rest_length_m + self.height_m
@@ -351,26 +246,7 @@ class CampaignBuilder:
             height_m=clearance,
             e_total_j=leg.mass_kg * leg.gravity_mps2 * clearance,
             t_start_s=t_release,
-            t_touch_down_s=first.t_touch_down_s,
-            t_mid_stance_s=first.t_mid_stance_s,
-            t_lift_off_s=first.t_end_s if first.lifted_off else None,
-            lifted_off=first.lifted_off,
-            touch_down_speed_mps=first.touch_down_speed_mps,
-            lift_off_speed_mps=first.lift_off_speed_mps,
-            hip_at_touch_down_m=first.hip_at_touch_down_m,
-            max_compression_m=first.max_compression_m,
-            peak_force_n=first.peak_force_n,
-            t_peak_force_s=first.t_peak_force_s,
-            e_dissipated_j=first.e_dissipated_j,
-            e_cfriction_j=first.e_cfriction_j,
-            e_impact_j=first.e_impact_j,
-            e_viscous_j=first.e_viscous_j,
-            e_loop_j=first.e_loop_j,
-            e_impact_loop_j=(
-                first.e_loop_j - first.e_cfriction_j - first.e_viscous_j
-                if first.e_loop_j is not None
-                else None
-            ),
+            first_contact=first,
             contacts=len(fall.contacts()),
             t_rest_s=fall.t_end_s if fall.settled else None,
             t_end_s=self._t,
@@ -396,23 +272,9 @@ class CampaignBuilder:
             on_plate=self._on_plate,
             ramp_s=cfg.hand_ramp_s,
         )
-        kinds = [kind for _, kind in hand.events]
-        if "contact" not in kinds:
+        first = hand.press_contact()
+        if first is None:
             raise CampaignError(f"trial {trial}: the slow drop never reached the plate")
-        t_td = next(t for t, kind in hand.events if kind == "contact")
-        lo = [t for t, kind in hand.events if kind == "release" and t > t_td]
-        t_lo = lo[0] if lo else None
-        t_end = t_lo if t_lo is not None else hand.t1
-        t_ms = hand.moves[0].t1
-        i0 = int(np.searchsorted(hand.t, t_td, side="right")) - 1  # right limit at touch-down
-        i1 = int(np.searchsorted(hand.t, t_end, side="left"))  # left limit at lift-off
-        seg = slice(i0, i1 + 1)
-        tt, yy, ff = hand.t[seg], hand.hip[seg], hand.force[seg]
-        loop = float(-np.sum(0.5 * (ff[1:] + ff[:-1]) * np.diff(yy)))
-        cf = float(hand.dissipated["cfriction"][i1] - hand.dissipated["cfriction"][i0])
-        visc = float(hand.dissipated["viscous"][i1] - hand.dissipated["viscous"][i0])
-        k = int(np.argmax(ff))
-        y_td = float(hand.hip_height(t_td)[0])
         self._add_hand(hand)
         truth = DropTruth(
             trial=trial,
@@ -422,24 +284,7 @@ class CampaignBuilder:
             height_m=None,
             e_total_j=None,
             t_start_s=t_start,
-            t_touch_down_s=t_td,
-            t_mid_stance_s=t_ms,
-            t_lift_off_s=t_lo,
-            lifted_off=t_lo is not None,
-            touch_down_speed_mps=float(-hand.moves[0].velocity(np.array([t_td]))[0]),
-            lift_off_speed_mps=(
-                float(hand.moves[1].velocity(np.array([t_lo]))[0]) if t_lo is not None else None
-            ),
-            hip_at_touch_down_m=y_td,
-            max_compression_m=y_td - bottom,
-            peak_force_n=float(ff[k]),
-            t_peak_force_s=float(tt[k]),
-            e_dissipated_j=cf + visc,
-            e_cfriction_j=cf,
-            e_impact_j=0.0,
-            e_viscous_j=visc,
-            e_loop_j=loop if t_lo is not None else None,
-            e_impact_loop_j=loop - cf - visc if t_lo is not None else None,
+            first_contact=first,
             contacts=1,
             t_rest_s=None,
             t_end_s=self._t,
@@ -449,7 +294,7 @@ class CampaignBuilder:
 
     def _add_hand(self, hand: HandMotion) -> None:
         if hand.t1 > hand.t0:
-            self.timeline.add(_Span(hand.t0, hand.t1, hand.hip_height, hand.force_at))
+            self.timeline.add(Span(hand.t0, hand.t1, hand.hip_height, hand.force_at))
         self._t = hand.t1
         self._knee = hand.knee_length_m
         self._on_plate = hand.on_plate
@@ -461,7 +306,7 @@ class CampaignBuilder:
         force = 0.0
         if self._on_plate:
             force = float(self.timeline.ground_force(self._t)[0])
-        self.timeline.add(_hold(self._t, end, self._hip, force))
+        self.timeline.add(hold(self._t, end, self._hip, force))
         self._t = end
         self.duration_s = end
         self.finished = True
@@ -485,26 +330,13 @@ class CampaignBuilder:
         """(encoder rows, force rows) taken before ``until_s`` (default: as far as
         simulated) and not returned before; stamps from 0."""
         until = self._t if until_s is None else min(until_s, self._t)
-        cfg = self.config
-        out = []
-        for stream, rate in (("encoder", cfg.encoder_rate_hz), ("force", cfg.force_rate_hz)):
-            start = self._next_encoder if stream == "encoder" else self._next_force
-            stop = max(start, math.ceil(until * rate - 1e-9))
-            index = np.arange(start, stop, dtype=np.int64)
-            t = index / rate
-            if stream == "encoder":
-                value, flags = self._encoder.read(self.timeline.hip_height, t)
-                self._next_encoder = stop
-            else:
-                value, flags = cfg.force.read(self.timeline.ground_force(t), self._force_rng)
-                self._next_force = stop
-            table = np.empty((len(index), 4))
-            table[:, 0] = index
-            table[:, 1] = t
-            table[:, 2] = value
-            table[:, 3] = flags
-            out.append(table)
-        return out[0], out[1]
+        encoder, force = read_streams(
+            self.timeline, self.config, self._encoder, self._force_rng, until_s=until,
+            first=(self._next_encoder, self._next_force),
+        )  # fmt: skip
+        self._next_encoder += len(encoder)
+        self._next_force += len(force)
+        return encoder, force
 
     def run(self) -> Iterator[tuple[DropTruth, np.ndarray, np.ndarray]]:
         """Each trial in turn: its truth and the stream rows it completed."""

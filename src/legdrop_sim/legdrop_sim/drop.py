@@ -37,14 +37,13 @@ No ROS here.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from legdrop_sim.leg import Leg, LegError
+from legdrop_sim.piecewise import Event, IntegrationError, Phase, PhaseRun, integrate_phase
 
 #: A leg whose energy above its resting state falls below this has come to rest.
 SETTLED_J = 1e-9
@@ -268,21 +267,6 @@ class _Model:
         return weight - spring <= lever * self.dc
 
 
-def _event(fn: Callable[[float, np.ndarray], float], direction: float, terminal: bool) -> Any:
-    fn.direction = direction  # type: ignore[attr-defined]
-    fn.terminal = terminal  # type: ignore[attr-defined]
-    return fn
-
-
-@dataclass
-class _Segment:
-    kind: int
-    t0: float
-    t1: float
-    sol: Any  # OdeSolution, or None for closed-form flight / rest
-    y_end: float = 0.0
-
-
 def simulate_drop(
     height_m: float,
     damper: Damper | None = None,
@@ -305,168 +289,196 @@ def simulate_drop(
         raise DropError(f"drop: height must be a finite number >= 0 m, got {height_m!r}")
     if sample_rate_hz is not None and not (sample_rate_hz > 0.0 and math.isfinite(sample_rate_hz)):
         raise DropError(f"drop: sample rate must be > 0, got {sample_rate_hz!r}")
-    dense = sample_rate_hz is not None
     model = _Model(leg, damper)
-    m, g, l0 = model.m, model.g, model.l0
-    e_total = m * g * h
-    segments: list[_Segment] = []
-    options = {
-        "method": settings.method,
-        "rtol": settings.rtol,
-        "atol": settings.atol,
-        "max_step": settings.max_step,
-        "dense_output": dense,
-    }
-
-    # ---- flight
-    if settings.analytic_flight or h == 0.0:
-        t_td = math.sqrt(2.0 * h / g)
-        state = [l0, -g * t_td, 0.0]
-        segments.append(_Segment(FLIGHT, 0.0, t_td, None))
-    else:
-        touch_down = _event(lambda t, s: s[0] - l0, -1.0, True)
-        sol = solve_ivp(
-            model.flight, (0.0, 10.0 + 2 * math.sqrt(2 * h / g)), [l0 + h, 0.0, 0.0],
-            events=[touch_down], **options,
-        )  # fmt: skip
-        if not sol.t_events[0].size:
-            raise DropError("drop: the flight never reached the ground")
-        t_td = float(sol.t_events[0][0])
-        state = [l0, float(sol.y_events[0][0][1]), 0.0]
-        segments.append(_Segment(FLIGHT, 0.0, t_td, sol.sol if dense else None))
-    v_td = state[1]
-
-    # ---- contact: flexion and extension until lift-off or rest
-    t = t_td
-    peak_force, t_peak = 0.0, t_td
-    t_ms: float | None = None
-    y_min = l0
-    lifted_off = False
-    t_rest: float | None = None
-    cycles = 0
-    phase = FLEXION
-    y_fold = 0.02 * l0
-
-    def note_force(time: float, s: Any, damped: bool) -> None:
-        nonlocal peak_force, t_peak
-        f = model.force(float(s[0]), float(s[1]), damped)
-        if f > peak_force:
-            peak_force, t_peak = f, time
-
-    while True:
-        if t - t_td > MAX_CONTACT_S or cycles > MAX_CYCLES:
-            raise DropError(
-                f"drop: the leg was still moving {t - t_td:.3g} s after touch-down"
-                f" ({cycles} flexion cycles)"
-            )
-        if phase == FLEXION:
-            cycles += 1
-            if state[1] == 0.0 and model.holds(state[0]):
-                t_rest = t
-                break
-            events = [
-                _event(lambda t, s: s[1], 1.0, True),  # mid-stance: y' = 0 rising
-                _event(lambda t, s: s[0] - y_fold, -1.0, True),  # the leg folds up
-                _event(
-                    lambda t, s: model.energy(s[0], s[1]) - model.rest_energy - SETTLED_J,
-                    -1.0,
-                    True,
-                ),
-                _event(lambda t, s: model.force_rate(s[0], s[1], True), -1.0, False),
-            ]
-            if damper.none:
-                events.pop(2)  # an undamped leg never settles; no need for its rest energy
-            note_force(t, state, True)
-            sol = solve_ivp(model.flexion, (t, t + MAX_CONTACT_S), state, events=events, **options)
-            _check(sol)
-            for k, s in enumerate(sol.y_events[-1]):
-                note_force(float(sol.t_events[-1][k]), s, True)
-            t_end = float(sol.t[-1])
-            state = [float(x) for x in sol.y[:, -1]]
-            segments.append(_Segment(FLEXION, t, t_end, sol.sol if dense else None))
-            t = t_end
-            note_force(t, state, True)
-            if sol.t_events[1].size:
-                raise DropError("drop: the leg folded up completely (the spring is too weak)")
-            settled = not damper.none and sol.t_events[2].size > 0
-            if settled:
-                t_rest = t
-                y_min = min(y_min, state[0])
-                break
-            if not sol.t_events[0].size:
-                raise DropError(f"drop: no mid-stance within {MAX_CONTACT_S:g} s of contact")
-            state[1] = 0.0  # exactly at the event
-            y_min = min(y_min, state[0])
-            if t_ms is None:
-                t_ms = t
-            if model.holds(state[0]):
-                t_rest = t
-                break
-            if not damper.none and model.energy(state[0], 0.0) - model.rest_energy < SETTLED_J:
-                t_rest = t
-                break
-            phase = EXTENSION
-        else:
-            events = [
-                _event(lambda t, s: s[0] - l0, 1.0, True),  # lift-off
-                _event(lambda t, s: s[1], -1.0, True),  # turn below l0: no lift-off
-                _event(lambda t, s: model.force_rate(s[0], s[1], False), -1.0, False),
-            ]
-            note_force(t, state, False)
-            sol = solve_ivp(
-                model.extension, (t, t + MAX_CONTACT_S), state, events=events, **options
-            )
-            _check(sol)
-            for k, s in enumerate(sol.y_events[-1]):
-                note_force(float(sol.t_events[-1][k]), s, False)
-            t_end = float(sol.t[-1])
-            state = [float(x) for x in sol.y[:, -1]]
-            segments.append(_Segment(EXTENSION, t, t_end, sol.sol if dense else None))
-            t = t_end
-            if sol.t_events[0].size:
-                state[0] = l0
-                lifted_off = True
-                break
-            if not sol.t_events[1].size:
-                raise DropError(f"drop: no lift-off or turn within {MAX_CONTACT_S:g} s")
-            state[1] = 0.0
-            phase = FLEXION
-
-    e_end = model.energy(state[0], state[1])
-    if t_rest is not None:
-        segments.append(_Segment(REST, t, t, None, y_end=state[0]))
+    run = _DropRun(model, settings, dense=sample_rate_hz is not None)
+    v_td = run.fly(h)
+    run.stance()
+    state, t = run.state, run.t
+    e_total = model.m * model.g * h
     trajectory = None
     if sample_rate_hz is not None:
-        trajectory = _sample(segments, model, l0 + h, sample_rate_hz, t)
+        trajectory = _sample(run.phases, model, model.l0 + h, sample_rate_hz, t, y_rest=state[0])
+    lifted_off = run.lifted_off
     return DropResult(
         height_m=h,
         e_total_j=e_total,
-        e_dissipated_j=e_total - e_end,
+        e_dissipated_j=e_total - model.energy(state[0], state[1]),
         e_damper_j=state[2],
         lifted_off=lifted_off,
-        t_touch_down_s=t_td,
-        t_mid_stance_s=t_ms,
+        t_touch_down_s=run.t_touch_down,
+        t_mid_stance_s=run.t_mid_stance,
         t_lift_off_s=t if lifted_off else None,
-        t_rest_s=t_rest,
-        max_compression_m=l0 - y_min,
-        peak_force_n=peak_force,
-        t_peak_force_s=t_peak,
+        t_rest_s=run.t_rest,
+        max_compression_m=model.l0 - run.y_min,
+        peak_force_n=run.peak_force,
+        t_peak_force_s=run.t_peak,
         touch_down_speed_mps=-v_td,
         lift_off_speed_mps=state[1] if lifted_off else None,
         settled_length_m=None if lifted_off else state[0],
-        cycles=cycles,
+        cycles=run.cycles,
         trajectory=trajectory,
     )
 
 
-def _check(sol: Any) -> None:
-    if sol.status < 0:
-        raise DropError(f"drop: the integrator failed: {sol.message}")
+class _DropRun:
+    """One drop being integrated phase by phase: the flight, then flexion and
+    extension until lift-off or rest, keeping the figures a DropResult
+    reports (the peak force is looked for at every force extremum)."""
+
+    def __init__(self, model: _Model, settings: SolverSettings, dense: bool) -> None:
+        self.model = model
+        self.settings = settings
+        self.dense = dense
+        self.options = {
+            "method": settings.method,
+            "rtol": settings.rtol,
+            "atol": settings.atol,
+            "max_step": settings.max_step,
+            "dense_output": dense,
+        }
+        self.phases: list[Phase] = []
+        self.state: list[float] = []
+        self.t = 0.0
+        self.t_touch_down = 0.0
+        self.peak_force, self.t_peak = 0.0, 0.0
+        self.t_mid_stance: float | None = None
+        self.y_min = model.l0
+        self.lifted_off = False
+        self.t_rest: float | None = None
+        self.cycles = 0
+
+    def _integrate(self, rhs: Any, events: list[Event], t_stop: float) -> PhaseRun:
+        try:
+            return integrate_phase(rhs, self.t, t_stop, self.state, events, **self.options)
+        except IntegrationError as exc:
+            raise DropError(f"drop: the integrator failed: {exc}") from None
+
+    def _add(self, kind: int, run: PhaseRun) -> None:
+        t_end = run.t_end
+        self.state = [float(x) for x in run.y_end]
+        self.phases.append(Phase(self.t, t_end, run.dense if self.dense else None, kind))
+        self.t = t_end
+
+    def _note_force(self, time: float, s: Any, damped: bool) -> None:
+        f = self.model.force(float(s[0]), float(s[1]), damped)
+        if f > self.peak_force:
+            self.peak_force, self.t_peak = f, time
+
+    def fly(self, h: float) -> float:
+        """The free fall from h to touch-down; returns the touch-down velocity (< 0)."""
+        model, g, l0 = self.model, self.model.g, self.model.l0
+        if self.settings.analytic_flight or h == 0.0:
+            t_td = math.sqrt(2.0 * h / g)
+            self.state = [l0, -g * t_td, 0.0]
+            self.phases.append(Phase(0.0, t_td, None, FLIGHT))
+            self.t = t_td
+        else:
+            self.state = [l0 + h, 0.0, 0.0]
+            touch_down = Event("touch_down", lambda t, s: s[0] - l0, -1.0)
+            run = self._integrate(model.flight, [touch_down], 10.0 + 2 * math.sqrt(2 * h / g))
+            if run.fired != "touch_down":
+                raise DropError("drop: the flight never reached the ground")
+            self._add(FLIGHT, run)
+            self.state[0] = l0
+        self.t_touch_down = self.t
+        self.t_peak = self.t
+        return self.state[1]
+
+    def stance(self) -> None:
+        """Flexion and extension from touch-down until lift-off or rest."""
+        flexing = True
+        while True:
+            elapsed = self.t - self.t_touch_down
+            if elapsed > MAX_CONTACT_S or self.cycles > MAX_CYCLES:
+                raise DropError(
+                    f"drop: the leg was still moving {elapsed:.3g} s after touch-down"
+                    f" ({self.cycles} flexion cycles)"
+                )
+            if self._flexion() if flexing else self._extension():
+                break
+            flexing = not flexing
+        if self.t_rest is not None:
+            self.phases.append(Phase(self.t, self.t, None, REST))
+
+    def _flexion(self) -> bool:
+        """Touch-down (or a turn) to mid-stance; True if the leg came to rest."""
+        model, damper = self.model, self.model.damper
+        self.cycles += 1
+        if self.state[1] == 0.0 and model.holds(self.state[0]):
+            self.t_rest = self.t
+            return True
+        y_fold = 0.02 * model.l0
+
+        def energy_left(t: float, s: np.ndarray) -> float:
+            return model.energy(s[0], s[1]) - model.rest_energy - SETTLED_J
+
+        events = [
+            Event("mid_stance", lambda t, s: s[1], 1.0),  # y' = 0 rising
+            Event("fold", lambda t, s: s[0] - y_fold, -1.0),  # the leg folds up
+            Event("settled", energy_left, -1.0),
+            Event("force_extremum", lambda t, s: model.force_rate(s[0], s[1], True), -1.0, False),
+        ]
+        if damper.none:
+            events.pop(2)  # an undamped leg never settles; no need for its rest energy
+        self._note_force(self.t, self.state, True)
+        run = self._integrate(model.flexion, events, self.t + MAX_CONTACT_S)
+        for c in run.crossings:
+            self._note_force(c.t, c.state, True)
+        self._add(FLEXION, run)
+        self._note_force(self.t, self.state, True)
+        if run.fired == "fold":
+            raise DropError("drop: the leg folded up completely (the spring is too weak)")
+        if run.fired == "settled":
+            self.t_rest = self.t
+            self.y_min = min(self.y_min, self.state[0])
+            return True
+        if run.fired != "mid_stance":
+            raise DropError(f"drop: no mid-stance within {MAX_CONTACT_S:g} s of contact")
+        self.state[1] = 0.0  # exactly at the event
+        self.y_min = min(self.y_min, self.state[0])
+        if self.t_mid_stance is None:
+            self.t_mid_stance = self.t
+        if model.holds(self.state[0]) or (
+            not damper.none and model.energy(self.state[0], 0.0) - model.rest_energy < SETTLED_J
+        ):
+            self.t_rest = self.t
+            return True
+        return False
+
+    def _extension(self) -> bool:
+        """Mid-stance (or a turn) to lift-off or a turn below l0; True at lift-off."""
+        model, l0 = self.model, self.model.l0
+        events = [
+            Event("lift_off", lambda t, s: s[0] - l0, 1.0),
+            Event("turn", lambda t, s: s[1], -1.0),  # turn below l0: no lift-off
+            Event("force_extremum", lambda t, s: model.force_rate(s[0], s[1], False), -1.0, False),
+        ]
+        self._note_force(self.t, self.state, False)
+        run = self._integrate(model.extension, events, self.t + MAX_CONTACT_S)
+        for c in run.crossings:
+            self._note_force(c.t, c.state, False)
+        self._add(EXTENSION, run)
+        if run.fired == "lift_off":
+            self.state[0] = l0
+            self.lifted_off = True
+            return True
+        if run.fired != "turn":
+            raise DropError(f"drop: no lift-off or turn within {MAX_CONTACT_S:g} s")
+        self.state[1] = 0.0
+        return False
 
 
 def _sample(
-    segments: list[_Segment], model: _Model, y_release: float, rate_hz: float, t_end: float
+    phases: list[Phase],
+    model: _Model,
+    y_release: float,
+    rate_hz: float,
+    t_end: float,
+    *,
+    y_rest: float,
 ) -> Trajectory:
+    """The drop at ``rate_hz`` from release to ``t_end``; a REST phase holds
+    the leg at ``y_rest``."""
     n = math.floor(t_end * rate_hz + 1e-9) + 1
     t = np.arange(n) / rate_hz
     y = np.empty(n)
@@ -474,8 +486,8 @@ def _sample(
     force = np.zeros(n)
     phase = np.empty(n, dtype=np.int64)
     g = model.g
-    for k, seg in enumerate(segments):
-        last = k == len(segments) - 1
+    for k, seg in enumerate(phases):
+        last = k == len(phases) - 1
         mask = (t >= seg.t0) & ((t <= seg.t1) if last else (t < seg.t1))
         if seg.kind == REST:
             mask = t >= seg.t0
@@ -484,7 +496,7 @@ def _sample(
         ts = t[mask]
         phase[mask] = seg.kind
         if seg.kind == REST:
-            y[mask], v[mask] = seg.y_end, 0.0
+            y[mask], v[mask] = y_rest, 0.0
             force[mask] = model.m * model.g  # at rest the leg carries the weight
             continue
         if seg.sol is None:  # closed-form flight

@@ -35,7 +35,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -47,9 +47,6 @@ from legdrop_sim.campaign import Campaign, DropTruth, simulate_campaign
 #: Calibration of the emulated force channel: 10 N per volt and an amplifier
 #: output of 0.25 V at 0 N, so that 5 V spans -2.5 N .. 47.5 N.
 EMULATED_CALIBRATION = ForceCalibration(newtons_per_volt=10.0, zero_n=2.5)
-
-_TIME_FIELDS = ("t_start_s", "t_touch_down_s", "t_mid_stance_s", "t_lift_off_s",
-                "t_peak_force_s", "t_rest_s", "t_end_s")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -131,14 +128,8 @@ class EmulatedBench:
         """The campaign's drops with their times moved onto the host clock."""
         if self.t0 is None:
             raise RuntimeError("the bench has not started")
-        shifted = []
-        for drop in self.campaign.drops:
-            moved = {
-                name: (None if getattr(drop, name) is None else getattr(drop, name) + self.t0)
-                for name in _TIME_FIELDS
-            }
-            shifted.append(replace(drop, **moved))
-        return shifted
+        t0 = self.t0
+        return [drop.shifted(t0) for drop in self.campaign.drops]
 
     @property
     def end_time(self) -> float:
