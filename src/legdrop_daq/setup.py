@@ -28,11 +28,11 @@ setup(
     license="BSD-3-Clause",
     entry_points={
         "console_scripts": [
-            "condition_node = legdrop_daq.condition_node:main",
-            "legdrop-record = legdrop_daq.record:main",
-            "legdrop-play = legdrop_daq.play:main",
-            "encoder_node = legdrop_daq.encoder_node:main",
-            "force_bridge_node = legdrop_daq.force_bridge_node:main",
+            "condition_node = legdrop_daq.nodes.condition_node:main",
+            "legdrop-record = legdrop_daq.bag.record:main",
+            "legdrop-play = legdrop_daq.bag.play:main",
+            "encoder_node = legdrop_daq.nodes.encoder_node:main",
+            "force_bridge_node = legdrop_daq.nodes.force_bridge_node:main",
         ],
     },
 )

@@ -2,7 +2,7 @@
 
 Reads the frames of DESIGN.md section 5 from the Arduino's USB serial port
 (a pyserial reader thread), maps device time to this node's clock and
-counts to newtons (:mod:`legdrop_daq.force_bridge`), and publishes
+counts to newtons (:mod:`legdrop_daq.force.bridge`), and publishes
 
 - legdrop/force/samples: every sample, in batches of ``batch_period_s``;
 - legdrop/force/wrench: the latest sample at ``dashboard_rate_hz`` (force.z);
@@ -53,12 +53,12 @@ from legdrop_daq.contract import (
     VALUE,
     rclpy_qos,
 )
-from legdrop_daq.force_bridge import ForceBridge, Tare
-from legdrop_daq.force_channel import UNO_DEFAULT_REFERENCE_V, ForceCalibration
-from legdrop_daq.force_protocol import BAUD
-from legdrop_daq.node_main import run_node
-from legdrop_daq.params import check_float, declare_float, declare_int
-from legdrop_daq.serial_link import LinkState, SerialLink, pyserial_opener
+from legdrop_daq.force.bridge import ForceBridge, Tare
+from legdrop_daq.force.calibration import UNO_DEFAULT_REFERENCE_V, ForceCalibration
+from legdrop_daq.force.protocol import BAUD
+from legdrop_daq.force.serial_link import LinkState, SerialLink, pyserial_opener
+from legdrop_daq.nodes.main import run_node
+from legdrop_daq.nodes.params import check_float, declare_float, declare_int
 
 _CALIBRATION = ("newtons_per_volt", "zero_n", "adc_reference_v")
 _DIAGNOSTICS_PERIOD_S = 1.0

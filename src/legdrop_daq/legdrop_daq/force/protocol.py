@@ -76,7 +76,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from legdrop_daq.force_channel import ADC_MAX_COUNT
+from legdrop_daq.force.calibration import ADC_MAX_COUNT
 
 # --------------------------------------------------------------------------
 # The wire format (these names and values are mirrored in force_protocol.h)

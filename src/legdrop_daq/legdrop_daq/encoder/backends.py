@@ -12,7 +12,7 @@ for every backend:
   chip its 500 ns set-up time;
 - :class:`BitBangTransfer`: CSn, CLK and DO on GPIO lines through libgpiod
   (Python bindings ``gpiod``, v2 API), for a board without a free SPI bus;
-- :class:`legdrop_daq.as5311_emulator.EmulatedSpi`: the emulated chip.
+- :class:`legdrop_daq.encoder.emulator.EmulatedSpi`: the emulated chip.
 
 The hardware edges are injectable (``ioctl``, ``request_lines``) so that tests
 replace only the ioctl call and the GPIO line request, and run the rest of
@@ -31,8 +31,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from legdrop_daq import as5311
-from legdrop_daq.as5311_emulator import EmulatedChip, EmulatedSpi, SineMotion
+from legdrop_daq.encoder import as5311
+from legdrop_daq.encoder.emulator import EmulatedChip, EmulatedSpi, SineMotion
 
 __all__ = [
     "BACKENDS",

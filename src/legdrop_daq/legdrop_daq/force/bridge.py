@@ -1,17 +1,17 @@
 """The force bridge's core: serial bytes -> rows of legdrop/force/samples.
 
-Plain Python and numpy, no ROS: the node (:mod:`legdrop_daq.force_bridge_node`)
+Plain Python and numpy, no ROS: the node (:mod:`legdrop_daq.nodes.force_bridge_node`)
 feeds it the bytes its reader thread receives, with their receive time, and
 publishes the rows it returns. Tests feed it bytes directly.
 
 Per received chunk:
 
-1. :class:`~legdrop_daq.force_protocol.FrameParser` gives the intact frames;
-2. :class:`~legdrop_daq.force_protocol.FrameUnwrapper` gives each sample a
+1. :class:`~legdrop_daq.force.protocol.FrameParser` gives the intact frames;
+2. :class:`~legdrop_daq.force.protocol.FrameUnwrapper` gives each sample a
    64-bit index and device time, and the samples lost before it;
-3. :class:`~legdrop_daq.clock_mapping.ClockMapper` maps device time to the
+3. :class:`~legdrop_daq.force.clock_mapping.ClockMapper` maps device time to the
    node's clock;
-4. :class:`~legdrop_daq.force_channel.ForceCalibration` turns counts into
+4. :class:`~legdrop_daq.force.calibration.ForceCalibration` turns counts into
    newtons; a sample at 0 or 1023 counts is flagged SATURATED, the first
    sample after lost ones SAMPLES_LOST.
 
@@ -36,10 +36,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from legdrop_daq.clock_mapping import ClockMapper
 from legdrop_daq.contract import ForceFlag
-from legdrop_daq.force_channel import ForceCalibration
-from legdrop_daq.force_protocol import (
+from legdrop_daq.force.calibration import ForceCalibration
+from legdrop_daq.force.clock_mapping import ClockMapper
+from legdrop_daq.force.protocol import (
     BAUD,
     SAMPLE_PERIOD_US,
     FrameParser,

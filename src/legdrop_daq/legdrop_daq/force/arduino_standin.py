@@ -2,13 +2,13 @@
 
 It behaves on the wire like ``firmware/force_daq``: sample frames at 1 kHz
 of its own clock and a status frame a second, in the protocol of
-:mod:`legdrop_daq.force_protocol`. The bridge node opens its port path (a
+:mod:`legdrop_daq.force.protocol`. The bridge node opens its port path (a
 symbolic link to the pty's slave side) exactly as it opens /dev/ttyACM0, so
 the node's whole serial path runs.
 
 - ``waveform(t)``: the input as a function of device time t in seconds
   (since the device started); ADC counts, or newtons when a
-  :class:`~legdrop_daq.force_channel.ForceCalibration` is given (then the
+  :class:`~legdrop_daq.force.calibration.ForceCalibration` is given (then the
   counts are ``calibration.to_counts(force)``, with the ADC's quantisation
   and rails).
 - ``waveform_clock``: "device" (default) calls ``waveform`` with device time
@@ -28,7 +28,7 @@ the node's whole serial path runs.
   bootloader waits before the sketch runs.
 - A sample's frame is written no sooner than ``wire_latency_us`` of device
   time after its conversion start (default
-  :func:`~legdrop_daq.force_protocol.frame_latency_us`: the conversion and
+  :func:`~legdrop_daq.force.protocol.frame_latency_us`: the conversion and
   the frame's 12 bytes at 250000 baud, as the Uno's UART takes them), so
   the bridge's least-latency bound holds as it does on the hardware; then
   bytes are written in bursts every ``burst_s`` (a random interval between
@@ -43,7 +43,7 @@ the node's whole serial path runs.
 
 Run it by hand to try the bridge without an Arduino::
 
-    python -m legdrop_daq.arduino_standin --link /tmp/ttyFORCE &
+    python -m legdrop_daq.force.arduino_standin --link /tmp/ttyFORCE &
     ros2 run legdrop_daq force_bridge_node --ros-args -p port:=/tmp/ttyFORCE \\
         -p newtons_per_volt:=100.0
 """
@@ -63,8 +63,8 @@ from pathlib import Path
 
 import numpy as np
 
-from legdrop_daq.force_channel import ADC_MAX_COUNT, ForceCalibration
-from legdrop_daq.force_protocol import (
+from legdrop_daq.force.calibration import ADC_MAX_COUNT, ForceCalibration
+from legdrop_daq.force.protocol import (
     SAMPLE_PERIOD_US,
     STATUS_PERIOD_US,
     TIME_MODULUS,
@@ -311,7 +311,7 @@ class ArduinoStandIn:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m legdrop_daq.arduino_standin",
+        prog="python -m legdrop_daq.force.arduino_standin",
         description="The force firmware's frames on a pseudo-terminal, for trying the"
         " bridge node without an Arduino.",
     )

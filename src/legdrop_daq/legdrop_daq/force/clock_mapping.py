@@ -9,7 +9,7 @@ it is an upper bound,
 
 where ``host(t)`` is the wanted mapping and ``latency`` the least time from
 conversion start to the frame's arrival (conversion and the frame's 12 bytes
-on the wire; see :func:`legdrop_daq.force_protocol.frame_latency_us`, plus
+on the wire; see :func:`legdrop_daq.force.protocol.frame_latency_us`, plus
 whatever the USB path adds at least). The crystals of the two clocks differ
 (100 ppm for a crystal, up to 0.5 % for the Uno's ceramic resonator), so the
 mapping is a line with an offset and a drift:
@@ -102,7 +102,7 @@ def lower_support_line(u: np.ndarray, y: np.ndarray) -> tuple[float, float] | No
 
 class ClockMapper:
     """Online map of one stretch of device time (monotonic microseconds, see
-    :class:`legdrop_daq.force_protocol.FrameUnwrapper`) to host seconds.
+    :class:`legdrop_daq.force.protocol.FrameUnwrapper`) to host seconds.
 
     ``stamp(t_dev_us, receive_s)`` takes the device times of the samples of
     one received chunk (increasing) and the chunk's receive time, and

@@ -46,9 +46,9 @@ from typing import Any
 
 import numpy as np
 
-from legdrop_daq import as5311
 from legdrop_daq.contract import EncoderFlag
-from legdrop_daq.encoder_backends import BackendConfig, EncoderHardwareError, open_backend
+from legdrop_daq.encoder import as5311
+from legdrop_daq.encoder.backends import BackendConfig, EncoderHardwareError, open_backend
 
 __all__ = ["SLOT_DTYPE", "Sampler", "SamplerConfig", "SamplerInfo"]
 

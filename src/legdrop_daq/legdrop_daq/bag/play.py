@@ -33,10 +33,10 @@ from rclpy.utilities import remove_ros_args
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosgraph_msgs.msg import Clock
 
-from legdrop_daq.bags import BagError
+from legdrop_daq.bag.files import BagError
+from legdrop_daq.bag.record import message_class
 from legdrop_daq.contract import ENCODER, FORCE, ContractError, rclpy_qos, topic_spec
-from legdrop_daq.node_main import run_node
-from legdrop_daq.record import message_class
+from legdrop_daq.nodes.main import run_node
 
 _TICK_S = 0.001
 _CLOCK_PERIOD_S = 0.01

@@ -2,7 +2,7 @@
 
 The chip follows a motion ``position_m(t)`` (any callable of time in seconds:
 a test motion, later the simulator's hip height) the way the datasheet says
-(:mod:`legdrop_daq.as5311`):
+(:mod:`legdrop_daq.encoder.as5311`):
 
 - it samples the strip internally at about 10.4 kHz; a read latches the value
   of the last internal sample, and the absolute output follows the magnet at
@@ -24,9 +24,9 @@ Two ways in, the same chip behind both:
   (CLK edge less than 500 ns after CSn, a clock faster than 1 MHz) are
   counted in :attr:`EmulatedChip.timing_violations`;
 - :class:`EmulatedSpi`, the transfer interface of the encoder backends
-  (:mod:`legdrop_daq.encoder_backends`) as spidev in a given SPI mode, fast
+  (:mod:`legdrop_daq.encoder.backends`) as spidev in a given SPI mode, fast
   enough for 8 kHz: its frames are what :func:`spi_master_transfer` gives
-  (tested bit for bit), built from :func:`legdrop_daq.as5311.sampled_bits`.
+  (tested bit for bit), built from :func:`legdrop_daq.encoder.as5311.sampled_bits`.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from legdrop_daq import as5311
+from legdrop_daq.encoder import as5311
 
 __all__ = ["ChipStatus", "EmulatedChip", "EmulatedSpi", "SineMotion", "spi_master_transfer"]
 
@@ -297,7 +297,7 @@ class EmulatedSpi:
     """The emulated chip as a spidev bus in SPI ``mode`` (the transfer interface).
 
     A position read in a mode whose clock idles high; a magnitude read is a
-    transfer in :func:`~legdrop_daq.as5311.magnitude_mode`.
+    transfer in :func:`~legdrop_daq.encoder.as5311.magnitude_mode`.
     """
 
     def __init__(self, chip: EmulatedChip, mode: int = 2, nbytes: int = 3) -> None:

@@ -2,9 +2,9 @@
 
     ros2 run legdrop_daq encoder_node --ros-args --params-file config/bench.yaml
 
-A sampler process (:mod:`legdrop_daq.encoder_sampler`) reads the chip on
+A sampler process (:mod:`legdrop_daq.encoder.sampler`) reads the chip on
 absolute deadlines; this node drains its ring every batch period, decodes
-and unwraps the reads (:mod:`legdrop_daq.encoder_stream`) and publishes
+and unwraps the reads (:mod:`legdrop_daq.encoder.stream`) and publishes
 
 - legdrop/encoder/samples: every sample, in batches (index, stamp_s,
   position_m, flags);
@@ -20,7 +20,7 @@ and serves ``~/zero`` (std_srvs/Trigger): the current position becomes 0
 Stamps: the sampler stamps each read with CLOCK_MONOTONIC; every batch the
 node reads its ROS clock between two monotonic reads and maps monotonic to
 ROS time with an offset that follows those readings slowly and steps when
-the ROS clock jumps (:class:`~legdrop_daq.encoder_stream.ClockMap`).
+the ROS clock jumps (:class:`~legdrop_daq.encoder.stream.ClockMap`).
 
 Ctrl-C stops the sampler, and the node publishes what is left before it
 exits. Missing hardware is one line and exit status 2.
@@ -46,8 +46,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from legdrop_daq import as5311
-from legdrop_daq.as5311_emulator import SineMotion, TrajectoryMotion
 from legdrop_daq.contract import (
     BATCH_PERIOD_S,
     BATCH_QOS,
@@ -61,11 +59,13 @@ from legdrop_daq.contract import (
     VALUE,
     rclpy_qos,
 )
-from legdrop_daq.encoder_backends import BACKENDS, BackendConfig, EncoderHardwareError
-from legdrop_daq.encoder_sampler import SLOT_DTYPE, Sampler, SamplerConfig
-from legdrop_daq.encoder_stream import ClockMap, EncoderPipeline
-from legdrop_daq.node_main import run_node
-from legdrop_daq.params import check_float, declare_float, declare_int
+from legdrop_daq.encoder import as5311
+from legdrop_daq.encoder.backends import BACKENDS, BackendConfig, EncoderHardwareError
+from legdrop_daq.encoder.emulator import SineMotion, TrajectoryMotion
+from legdrop_daq.encoder.sampler import SLOT_DTYPE, Sampler, SamplerConfig
+from legdrop_daq.encoder.stream import ClockMap, EncoderPipeline
+from legdrop_daq.nodes.main import run_node
+from legdrop_daq.nodes.params import check_float, declare_float, declare_int
 
 #: Batches one drain publishes at most; a backlog goes out over several drains
 #: (three per batch period: twice real time). Bursts of ten per drain lost

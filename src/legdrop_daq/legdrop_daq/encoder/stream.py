@@ -3,7 +3,7 @@
 :class:`EncoderPipeline` turns drained slots (index, read time on
 CLOCK_MONOTONIC, raw frame, sampler flags) into the N x 4 table of
 legdrop/encoder/samples: it finds the word in each frame
-(:class:`~legdrop_daq.as5311.FrameFormat`), decodes it, unwraps pole pairs,
+(:class:`~legdrop_daq.encoder.as5311.FrameFormat`), decodes it, unwraps pole pairs,
 applies the zero offset and direction, and stamps each sample on the node's
 clock through a :class:`ClockMap`. :class:`EncoderStats` keeps the figures
 the node's diagnostics report.
@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from legdrop_daq import as5311
 from legdrop_daq.contract import FLAGS, INDEX, STAMP, VALUE, EncoderFlag
+from legdrop_daq.encoder import as5311
 
 __all__ = ["ClockMap", "EncoderPipeline", "EncoderStats", "PeriodFigures"]
 

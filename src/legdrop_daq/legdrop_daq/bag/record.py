@@ -33,9 +33,9 @@ from rclpy.utilities import remove_ros_args
 from rosbags.highlevel import AnyReader
 from std_msgs.msg import Float64MultiArray
 
-from legdrop_daq.bags import STORAGES, BagError, BagWriter
+from legdrop_daq.bag.files import STORAGES, BagError, BagWriter
 from legdrop_daq.contract import ENCODER, FORCE, TOPICS, BatchError, BatchStream, rclpy_qos
-from legdrop_daq.node_main import run_node
+from legdrop_daq.nodes.main import run_node
 
 _STATUS_PERIOD_S = 5.0
 

@@ -31,7 +31,7 @@ from legdrop_daq.contract import (
     ConditionError,
     rclpy_qos,
 )
-from legdrop_daq.node_main import run_node
+from legdrop_daq.nodes.main import run_node
 
 _PARAMETERS: dict[str, tuple[Any, str]] = {
     "setup": ("", "label of the leg set-up, e.g. spring_only, hydraulic_1214H"),
