@@ -136,6 +136,11 @@ class EncoderClockTracker:
                 settings = replace(settings, max_span_s=self.locked_span_s)
         rate = forced if forced is not None or prior is None else prior[1]
         segment = measure_clock(t, y, rate_hz=rate, prior=prior, settings=settings)
+        if prior is not None and forced is None and not self._fits(segment):
+            # The tracked clock does not read this flight: measure it afresh.
+            self.losses += 1
+            self._x = None
+            segment = measure_clock(t, y, settings=self.settings)
         self.last = segment
         if segment.hold is None:
             self.undecided += 1
@@ -145,6 +150,15 @@ class EncoderClockTracker:
             self.holds += 1
             self._update(segment, phase_only=forced is not None or prior is not None)
         return segment
+
+    def _fits(self, seg: SegmentClock) -> bool:
+        """Whether a flight read at the tracked clock is one the clock
+        predicts (its phase within reach of the prediction)."""
+        if seg.hold is not True or self._x is None:
+            return seg.hold is None
+        x, cov = self._predict(seg.phase_s)
+        reach = CONNECT_SIGMAS * (math.sqrt(cov[0, 0]) + seg.phase_std_s)
+        return reach < 0.5 / x[1] and abs(seg.phase_s - x[0]) <= reach + 0.5e-6
 
     def _update(self, seg: SegmentClock, *, phase_only: bool) -> None:
         z = np.array([seg.phase_s, seg.rate_hz])
@@ -163,12 +177,6 @@ class EncoderClockTracker:
                 self._phase_floor = min(self._phase_floor, seg.phase_std_s)
                 return
             self.losses += 1
-        if phase_only and self.forced_rate is None:
-            # (a flight read at a tracked rate that no longer holds: measure
-            # it afresh next time)
-            self._x = None
-            self.connected = 0
-            return
         rate_var = 0.0 if self.forced_rate is not None else seg.rate_std_hz**2
         self._x, self._cov = z, np.diag([seg.phase_std_s**2, rate_var])
         self.connected = 1
