@@ -170,9 +170,12 @@ def cost(trials: int) -> None:
     cls.flight_noise = staticmethod(timed("noise", cls.flight_noise))
     try:
         cases = (
-            ("encoder clock 0 (none), force_alignment none", dict(encoder_internal_rate_hz=0)),
-            ("defaults", {}),
-            ("force_alignment fit", dict(force_alignment="fit")),
+            (
+                "encoder clock 0 (none), force_alignment none",
+                dict(encoder_internal_rate_hz=0, force_alignment="none"),
+            ),
+            ("encoder clock auto, force_alignment none", dict(force_alignment="none")),
+            ("defaults (auto, fit)", {}),
         )
         for label, kw in cases:
             for key in spent:

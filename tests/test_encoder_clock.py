@@ -127,7 +127,7 @@ def test_the_tracker_follows_a_drifting_clock_across_a_recording():
         error = _phase_error(f["encoder_clock_phase_s"], samples, true_rate)
         assert abs(error) <= 3 * f["encoder_clock_phase_std_s"] + 0.3e-6, (t, error)
     tracker = analyser.timing.clock
-    assert tracker.losses == 0 and tracker.connected == len(results)
+    assert tracker.losses == 0 and tracker.connected + tracker.skipped == len(results)
     # the phase-connected flights pin the rate far better than one does
     assert (
         results[-1].figures["encoder_internal_rate_std_hz"]

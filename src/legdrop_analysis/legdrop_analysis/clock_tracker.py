@@ -99,11 +99,14 @@ class EncoderClockTracker:
         settings: ClockSettings | None = None,
         rate_walk_ppm: float = 1.0,
         locked_span_s: float = 0.03,
+        skip_below_s: float = 1e-6,
     ) -> None:
         self.setting = setting
         self.settings = settings or ClockSettings()
         self.rate_walk_ppm = rate_walk_ppm
         self.locked_span_s = locked_span_s
+        self.skip_below_s = skip_below_s
+        self.skipped = 0  # flights not read: the clock was known to skip_below_s
         self.holds = 0  # flights that showed a hold
         self.plain = 0  # flights that showed none
         self.undecided = 0
@@ -120,10 +123,13 @@ class EncoderClockTracker:
 
     def observe(self, t: np.ndarray, y: np.ndarray) -> SegmentClock | None:
         """Measure one flight's reads (stamps, heights) and take it in. With
-        the clock tracked well enough to count its samples into the flight
-        (a tenth of a period), only the flight's last ``locked_span_s`` is
+        the clock tracked well enough to count its samples into the flight,
+        only the flight's last ``locked_span_s`` is
         read, for the phase alone, at the tracked rate: cheap, and the
-        filter still learns the rate from the phases."""
+        filter still learns the rate from the phases. A flight whose phase
+        is predicted to within ``skip_below_s``, or to within what the best
+        flight so far could tell (a bounce soon after a measured flight), is
+        not read at all. None when nothing was read."""
         forced = self.forced_rate
         if forced == 0.0 or len(t) < 2:
             return None
@@ -131,7 +137,15 @@ class EncoderClockTracker:
         settings = self.settings
         if self._x is not None and self.plain == 0:
             x, cov = self._predict(float(t[-1]))
-            if math.sqrt(max(cov[0, 0], 0.0)) < 0.1 / x[1]:
+            # (nor when one flight could not tell the phase better: the reads'
+            # pattern against the clock's limits every flight alike)
+            if math.sqrt(max(cov[0, 0], 0.0)) < max(self.skip_below_s, self._phase_floor):
+                self.skipped += 1
+                return None  # known well enough: the flight adds nothing worth its cost
+            # Close enough to count the samples into this flight: its phase
+            # alone is read (the search spans a whole period about the
+            # prediction; the result must then connect, or it is read afresh).
+            if 1.5 * CONNECT_SIGMAS * math.sqrt(max(cov[0, 0], 0.0)) < 0.5 / x[1]:
                 prior = (float(x[0]), float(x[1]))
                 settings = replace(settings, max_span_s=self.locked_span_s)
         rate = forced if forced is not None or prior is None else prior[1]
