@@ -68,7 +68,9 @@ class Session:
 
 
 def run_session(tmp: Path, trials: int, campaigns: list[tuple[str, str]] = CAMPAIGNS) -> Session:
-    """The campaigns through the real nodes (rclpy initialised by the caller)."""
+    """The campaigns through the real nodes (rclpy initialised by the caller).
+    One function past 80 lines: the listener and the analysis node live
+    across every campaign, and each campaign's bench starts and stops in it."""
     from rclpy.node import Node
 
     out = Session()

@@ -69,7 +69,7 @@ class LagFitSettings:
     noise_floor_n: float = 0.02  # robust spreads are taken as at least this
     min_force_fraction: float = 0.1  # of the peak force
     min_samples: int = 20
-    max_std_s: float = 200e-6  # a larger standard error refuses the fit
+    max_std_s: float = 50e-6  # a larger standard error refuses the fit
     mass_tolerance: float = 0.25  # relative, fitted mass against the condition's
     max_rms_fraction: float = 0.1  # residual RMS against the force's spread
     fit_mass: bool = True

@@ -37,6 +37,11 @@ AUTO = "auto"
 #: spread, within sqrt(3) standard uncertainties), and so is what they
 #: predict; the slow random walk of the rate adds little over seconds.
 CONNECT_SIGMAS = 1.8
+#: A clock whose rate moves so fast that the count of its samples is lost
+#: between flights slips within a contact of SLIP_CONTACT_S; beyond
+#: SLIP_WARN_S (a twentieth of a period) the drop says so.
+SLIP_CONTACT_S = 0.3
+SLIP_WARN_S = 5e-6
 
 
 @dataclass(frozen=True)
@@ -116,6 +121,8 @@ class EncoderClockTracker:
         self._cov = np.zeros((2, 2))
         self._phase_floor = math.inf  # best single phase measurement of the chain
         self.last: SegmentClock | None = None
+        #: the rate's change per second seen when a count was last lost
+        self.drift_per_s = 0.0
 
     @property
     def forced_rate(self) -> float | None:
@@ -191,6 +198,11 @@ class EncoderClockTracker:
                 self._phase_floor = min(self._phase_floor, seg.phase_std_s)
                 return
             self.losses += 1
+            # How fast the rate moved since the last flight (per second):
+            # a contact slips by half of it times its duration squared.
+            elapsed = abs(seg.phase_s - float(self._x[0]))
+            if elapsed > 0:
+                self.drift_per_s = abs(seg.rate_hz - float(x[1])) / float(x[1]) / elapsed
         rate_var = 0.0 if self.forced_rate is not None else seg.rate_std_hz**2
         self._x, self._cov = z, np.diag([seg.phase_std_s**2, rate_var])
         self.connected = 1
@@ -264,6 +276,13 @@ class EncoderClockTracker:
                 f"the encoder clock's phase is lost since the last flight measured"
                 f" ({phase_std * 1e6:.0f} us): positions put half a period before their reads",
             )  # fmt: skip
+        warning = conflict
+        slip = 0.5 * self.drift_per_s * SLIP_CONTACT_S**2
+        if self.connected == 1 and slip > SLIP_WARN_S:
+            warning = (
+                f"the encoder's clock drifts {self.drift_per_s * 1e6:.0f} ppm a second: within"
+                f" a contact its samples slip by up to {slip * 1e6:.0f} us"
+            )
         return ClockEstimate(
-            True, float(x[1]), rate_std, float(x[0]), phase_std, source, self.connected, conflict
+            True, float(x[1]), rate_std, float(x[0]), phase_std, source, self.connected, warning
         )

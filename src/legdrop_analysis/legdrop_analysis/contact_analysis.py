@@ -77,7 +77,10 @@ class TouchDown:
 def locate_touch_down(
     w: ContactSamples, *, mass: float, setup: str, s: AnalysisSettings, warnings: list[str]
 ) -> TouchDown:
-    """Touch-down from the position; the force brackets it (see the module doc)."""
+    """Touch-down from the position; the force brackets it (see the module
+    doc). One function past 80 lines: the three brackets (a foot's rise, an
+    impact pulse, a force that cannot be negative) share the onset fit and
+    fall through one to the next."""
     contact, te, ye, tf, ff = w.contact, w.te, w.ye, w.tf, w.ff
     weight = mass * G
     try:

@@ -301,18 +301,7 @@ class DropAnalyser:
         mode = drop_mode(td, condition, bounce, s, warnings)
         losses_e = self.encoder.losses(td.t, t_end)
         losses_f = self.force.losses(td.t, t_end)
-        # Whole from the flight before touch-down to lift-off and the look-ahead?
-        check = (w.t0, contact.t_release + s.lookahead_s)
-        check_e, check_f = self.encoder.losses(*check), self.force.losses(*check)
-        incomplete = incompleteness(check_e, check_f, (ENCODER.rate_hz, FORCE.rate_hz))
-        if incomplete:
-            warnings.append(
-                f"samples lost or unusable from the flight before touch-down to lift-off:"
-                f" {incomplete};"
-                + (" kept in" if s.include_flagged else " left out of")
-                + " the composition and plots"
-                + ("" if s.include_flagged else " (include_flagged takes it in)")
-            )
+        completeness = self._completeness(w.t0, contact.t_release + s.lookahead_s, warnings)
         figures = contact_figures(
             index=self._drop_index,
             s=s,
@@ -332,10 +321,7 @@ class DropAnalyser:
             self.encoder, self.force, *self.timing.flight_window(contact, s)
         )
         figures.update(_timing_figures(clock, lag))
-        figures["samples_complete"] = not incomplete
-        figures["samples_incomplete_why"] = incomplete or None
-        figures["encoder_lost_ms"] = (check_e.missing + check_e.flagged) / ENCODER.rate_hz * 1e3
-        figures["force_lost_ms"] = (check_f.missing + check_f.flagged) / FORCE.rate_hz * 1e3
+        figures.update(completeness)
         figures["force_noise_n"] = plain_value(noise.force_n)
         figures["encoder_noise_rest_m"] = plain_value(noise.encoder_rest_m)
         segment = self.timing.clock.last
@@ -355,6 +341,28 @@ class DropAnalyser:
         if bounce == 0:
             self.drops += 1
         return result
+
+    def _completeness(self, t0: float, t1: float, warnings: list[str]) -> dict[str, object]:
+        """Whether both streams are whole from ``t0`` (the flight before
+        touch-down) to ``t1`` (lift-off and the look-ahead); the figures
+        that say so, and a warning when they are not."""
+        s = self.settings
+        lost_e, lost_f = self.encoder.losses(t0, t1), self.force.losses(t0, t1)
+        incomplete = incompleteness(lost_e, lost_f, (ENCODER.rate_hz, FORCE.rate_hz))
+        if incomplete:
+            warnings.append(
+                f"samples lost or unusable from the flight before touch-down to lift-off:"
+                f" {incomplete};"
+                + (" kept in" if s.include_flagged else " left out of")
+                + " the composition and plots"
+                + ("" if s.include_flagged else " (include_flagged takes it in)")
+            )
+        return {
+            "samples_complete": not incomplete,
+            "samples_incomplete_why": incomplete or None,
+            "encoder_lost_ms": (lost_e.missing + lost_e.flagged) / ENCODER.rate_hz * 1e3,
+            "force_lost_ms": (lost_f.missing + lost_f.flagged) / FORCE.rate_hz * 1e3,
+        }
 
 
 def _timing_figures(clock: ClockEstimate, lag: ForceLag) -> dict[str, object]:

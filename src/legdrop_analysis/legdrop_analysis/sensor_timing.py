@@ -33,6 +33,9 @@ SETTLE_S = 0.01
 FIT_ALL = 10
 FIT_ALL_UNTIL_S = 10e-6
 FIT_EVERY = 10
+#: a pooled lag less sure than this is applied with a warning (0.1 ms moves
+#: a spring-only loop by 14 %)
+LAG_WARN_S = 50e-6
 
 
 @dataclass(frozen=True)
@@ -135,7 +138,14 @@ class SensorTiming:
         source = f"fit: {pooled.fits} contact(s) pooled"
         if pooled.left_out:
             source += f", {pooled.left_out} left out"
-        return ForceLag(pooled.lag_s, pooled.std_s, source, fit, pooled)
+        warning = None
+        if pooled.std_s > LAG_WARN_S:
+            warning = (
+                f"the force lag is poorly determined: {pooled.lag_s * 1e6:.0f} +-"
+                f" {pooled.std_s * 1e6:.0f} us (the fits scatter {pooled.spread_s * 1e6:.0f} us"
+                " beyond their errors)"
+            )
+        return ForceLag(pooled.lag_s, pooled.std_s, source, fit, pooled, warning)
 
     @staticmethod
     def flight_noise(
