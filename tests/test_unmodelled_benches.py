@@ -82,41 +82,33 @@ def xfail(reason: str):
     return pytest.mark.xfail(strict=True, reason=reason)
 
 
-#: The checks the analysis does not meet today (encoder_internal_rate_hz
-#: 10400 and no force lag assumed), with the figures these tests measured:
-#: each trial's error of E_effective, or the setup's mean error.
+#: The checks the analysis does not meet today (with its defaults: the
+#: encoder's clock and the force lag found in the data), with the figures
+#: these tests measured: each trial's error of E_effective, or the setup's
+#: mean error. "drift" is a clock that moves 8 % over the recording,
+#: thousands of ppm a second: within a contact it slips further than the
+#: analysis follows (it allows an oscillator's slow drift). With the foot
+#: ringing on its sole in noise the lag's fits scatter (the drops say the
+#: lag is poorly determined), and the 1 kHz force does not resolve its
+#: impact pulse. viscous-slow8: one trial 0.6 mJ past the limit, the
+#: pooled lag of the first drops (-10 +- 17 us) on top of -1.5 mJ.
 NOT_MET = {
-    "clean[viscous-no_hold]": "trials +0.60, -4.72, -4.53 mJ of 151-154 mJ",
-    "clean[viscous-fast8]": "trials -0.87, -1.54, -3.03 mJ of 151-154 mJ",
-    "clean[viscous-drift]": "trials -0.56, -5.33, -3.89 mJ of 151-154 mJ",
-    "clean[coulomb-no_hold]": "trials +0.12, -1.21, -2.52 mJ of 174-175 mJ",
-    "clean[coulomb-slow8]": "trials +5.07, -0.94, +0.21 mJ of 174-175 mJ",
-    "clean[coulomb-fast8]": "trials +2.40, +0.68, -3.21 mJ of 174-175 mJ",
-    "clean[coulomb-drift]": "trials +2.61, -1.94, +0.05 mJ of 174-175 mJ",
-    "clean[spring_only-no_hold]": "trials -3.67, -3.12, -3.61 mJ of 0 mJ",
-    "clean[spring_only-fast8]": "trials -1.10, -0.60, -2.14 mJ of 0 mJ",
-    "clean[spring_only-drift]": "trials -0.95, -0.65, -1.97 mJ of 0 mJ",
-    "lag[viscous-0.2ms]": "trials -8.10, -7.95, -8.78 mJ of 151-154 mJ",
-    "lag[viscous-0.8ms]": "trials -34.15, -41.18, -40.53 mJ of 151-154 mJ",
-    "lag[coulomb-0.2ms]": "trials -9.40, -9.15, -8.48 mJ of 174-175 mJ",
-    "lag[coulomb-0.8ms]": "trials -36.84, -39.48, -40.89 mJ of 174-175 mJ",
-    "foot[foot_viscous]": f"no {UNCERTAINTY} yet; errors -6.59 to +30.27 mJ of 187 mJ",
-    "foot[foot_spring_only]": f"no {UNCERTAINTY} yet; errors -6.93 to +6.97 mJ of 48 mJ",
-    "noisy[viscous-no_hold]": "mean -4.18 mJ of 152 mJ",
-    "noisy[viscous-fast8]": "mean -2.21 mJ of 152 mJ",
-    "noisy[viscous-drift]": "mean -3.63 mJ of 152 mJ",
-    "noisy[coulomb-no_hold]": "mean -3.01 mJ of 174 mJ",
-    "noisy[coulomb-fast8]": "mean -1.97 mJ of 174 mJ",
-    "noisy[spring_only-no_hold]": "mean -4.23 mJ of 0 mJ",
-    "noisy[spring_only-slow8]": "mean -1.92 mJ of 0 mJ",
-    "noisy[spring_only-fast8]": "mean -3.58 mJ of 0 mJ",
-    "noisy[spring_only-drift]": "mean -2.28 mJ of 0 mJ",
-    "noisy[foot_viscous-no_hold]": "mean -5.82 mJ of 187 mJ",
+    "clean[viscous-slow8]": "trials -0.14, -2.09, -0.66 mJ of 151-154 mJ",
+    "clean[viscous-drift]": "trials +0.06, -1.91, -3.69 mJ of 151-154 mJ",
+    "clean[coulomb-drift]": "trials +2.46, -2.36, +0.05 mJ of 174-175 mJ",
+    "clean[spring_only-drift]": "trials -1.04, -0.70, -1.91 mJ of 0 mJ",
+    "foot[foot_viscous]": f"no {UNCERTAINTY} yet; errors -6.31 to +3.98 mJ of 187 mJ",
+    "foot[foot_spring_only]": f"no {UNCERTAINTY} yet; errors -4.32 to +7.12 mJ of 48 mJ",
+    "noisy[viscous-drift]": "mean -3.69 mJ of 152 mJ",
+    "noisy[coulomb-fast8]": "mean -2.44 mJ of 174 mJ",
+    "noisy[spring_only-fast8]": "mean -1.93 mJ of 0 mJ",
+    "noisy[spring_only-drift]": "mean -1.95 mJ of 0 mJ",
+    "noisy[foot_viscous-no_hold]": "mean -3.56 mJ of 187 mJ",
     "noisy[foot_viscous-10.4kHz]": "mean -1.93 mJ of 187 mJ",
-    "noisy[foot_viscous-slow8]": "mean -2.22 mJ of 187 mJ",
-    "noisy[foot_viscous-drift]": "mean +9.58 mJ of 187 mJ (one trial +31.59 mJ)",
-    "noisy_3_5": f"no {UNCERTAINTY} yet; 60 noisy drops, errors up to 31.59 mJ",
-    "noisy_rms": f"no {UNCERTAINTY} yet; 60 noisy drops, error RMS 5.46 mJ",
+    "noisy[foot_viscous-slow8]": "mean -3.06 mJ of 187 mJ",
+    "noisy[foot_viscous-fast8]": "mean -2.37 mJ of 187 mJ",
+    "noisy_3_5": f"no {UNCERTAINTY} yet; 60 noisy drops, errors up to 7.14 mJ",
+    "noisy_rms": f"no {UNCERTAINTY} yet; 60 noisy drops, error RMS 2.86 mJ",
 }
 
 
@@ -254,10 +246,6 @@ def test_drop_with_lost_samples_inside_its_contact_is_reported_warn(lossy):
         assert "lost" in scored[k].drop["message"], scored[k].drop["message"]
 
 
-@xfail(
-    "lost samples are reported WARN but counted:"
-    " e_effective_n 3 (1 clean), e_cfriction_n 2 (1 clean)"
-)
 def test_drop_with_lost_samples_is_left_out_of_the_composition(lossy):
     campaign, out = lossy
     scored = match(campaign.first_contacts("free"), out["drops"])
