@@ -77,3 +77,9 @@ analysis_node:
     setup: ""                 # "" = from legdrop/condition
     orifice: ""
     mode: ""                  # "" = from the touch-down speed
+    # The sensors' timing from the data (docs/analysis.md): the AS5311's
+    # sample-and-hold (a number forces its rate, 0 = none) and the force
+    # stamps' lag ("fixed" with force_lag_s, or "none").
+    encoder_internal_rate_hz: auto
+    force_alignment: fit
+    include_flagged: false    # drops with lost samples stay out of compositions

@@ -103,7 +103,8 @@ class DropAnalyser:
 
     def update_settings(self, settings: AnalysisSettings) -> None:
         """New settings apply to the contacts analysed from now on (a new
-        encoder_internal_rate_hz starts the clock's estimate afresh)."""
+        encoder_internal_rate_hz starts the sensors' timing afresh: the
+        clock, and the lag fits made on positions timed by the old one)."""
         if settings.encoder_internal_rate_hz != self.settings.encoder_internal_rate_hz:
             self.timing = SensorTiming(settings)
         self.settings = settings
