@@ -122,22 +122,22 @@ def locate_touch_down(
         # of it; taking it for an impact pulse would start the loop at
         # the last flight sample with a ramp of invented force.
         f_hip = math.inf
-    if t_rise is not None and (
+    rising = t_rise is not None and (
         float(np.interp(onset.t, [t_rise, tf[first][0]], [0.0, ff[first][0]])) > f_hip
-    ):
-        # ... and the first samples trace its rise back: that is touch-down
-        t_new, f_start = t_rise, 0.0
-        source = "force rise"
-    elif (
+    )
+    if rising or (
         first.any()
         and math.isfinite(contact.t_before)
         and extrapolate_start(tf[first], ff[first], onset.t, 3) > f_hip
     ):
-        # ... but the samples came after its peak: where it began between
-        # the last flight sample and the first contact sample is unknown,
-        # and extrapolating the falling samples back invents force. The
-        # pulse is taken to rise from zero at the last flight sample (the
-        # plain trapezoid over the samples; README.md, known limits).
+        # ... whether the first samples trace its rise back or came after
+        # its peak, where it began between the last flight sample and the
+        # first contact sample is not resolved. The pulse is taken to rise
+        # from zero at the last flight sample: the trapezoid over the
+        # uniform sample grid from there is unbiased whatever the pulse's
+        # shape and wherever it began (its scatter is the uncertainty's
+        # sampling part; docs/analysis-accuracy.md). Starting the ramp at
+        # the traced rise instead underestimates a rounded pulse's area.
         t_new, f_start = min(onset.t, contact.t_before), 0.0
         source = "impact pulse"
         t_std = (contact.t_start - contact.t_before) / math.sqrt(12)

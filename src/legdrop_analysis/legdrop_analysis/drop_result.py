@@ -69,6 +69,18 @@ FIGURE_KEYS = (
     "force_lag_fit_refused",
     "force_noise_n",
     "encoder_noise_rest_m",
+    "force_zero_n",
+    "e_effective_uncertainty_j",
+    "e_loading_uncertainty_j",
+    "e_return_uncertainty_j",
+    "e_effective_u_force_noise_j",
+    "e_effective_u_encoder_noise_j",
+    "e_effective_u_force_zero_j",
+    "e_effective_u_touch_down_j",
+    "e_effective_u_lift_off_j",
+    "e_effective_u_force_lag_j",
+    "e_effective_u_encoder_clock_j",
+    "e_effective_u_sampling_j",
 )
 
 

@@ -48,6 +48,12 @@ from legdrop_analysis.drop_result import (
 from legdrop_analysis.sensor_timing import ForceLag, SensorTiming
 from legdrop_analysis.settings import AnalysisSettings, SettingsError
 from legdrop_analysis.stream_assembly import SampleSeries
+from legdrop_analysis.uncertainty import (
+    ClockReference,
+    contact_uncertainty,
+    measure_force_zero,
+    sensor_noise,
+)
 from legdrop_analysis.work_loop import G, WorkLoop, WorkLoopError, compute_work_loop
 from legdrop_daq.contract import ENCODER, FORCE, INDEX, STAMP, Condition
 
@@ -271,6 +277,12 @@ class DropAnalyser:
         mass = condition.mass_kg if condition is not None else s.mass_kg
         setup = s.setup or (condition.setup if condition is not None else "")
         w, clock, lag = self._samples(contact, mass, warnings)
+        flight = self.timing.flight_window(contact, s)
+        zero = measure_force_zero(self.force.window(*flight)[1], w.ff[(w.tf >= w.contact.t_start)])
+        # The force's zero as the flight before the contact read it (an
+        # unloaded plate): a load cell's offset and the ADC's truncation
+        # would otherwise go into the loading and return work.
+        w = replace(w, ff=w.ff - zero.zero_n)
         td = locate_touch_down(w, mass=mass, setup=setup, s=s, warnings=warnings)
         t_end = locate_lift_off(w, s, warnings)
         lifted = contact.kind == "lift_off"
@@ -334,6 +346,14 @@ class DropAnalyser:
             encoder_noise_rest_m=noise.encoder_rest_m,
             encoder_noise_motion_m=segment.noise_m if segment is not None else math.nan,
         )
+        figures["force_zero_n"] = plain_value(zero.zero_n)
+        if loop is not None:
+            u = contact_uncertainty(
+                w, td, t_end, lifted, loop, s=s, mass=mass, setup=setup,
+                noise=sensor_noise(zero, inputs, w.ye), inputs=inputs,
+                clock=ClockReference(clock.phase_s, clock.rate_hz) if clock.hold else None,
+            )  # fmt: skip
+            figures.update(u.figures())
         result = DropResult(figures=figures, loop=loop, warnings=warnings, inputs=inputs)
         if loop is not None:
             self._previous = result

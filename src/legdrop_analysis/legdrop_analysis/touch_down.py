@@ -375,3 +375,47 @@ def estimate_internal_phase(
     rss[~np.isfinite(rss)] = np.inf
     k = int(np.argmin(rss))
     return float(phases[k]), float(np.sqrt(rss[k] / n))
+
+
+def onset_time_std(
+    t: np.ndarray,
+    y: np.ndarray,
+    t_onset: float,
+    *,
+    flight_s: float,
+    contact_s: float,
+    noise_m: float = 0.0,
+    max_s: float = 0.032,
+) -> float:
+    """Standard uncertainty (s) of an onset time that :func:`locate_onset`
+    found at ``t_onset`` (touch-down; same samples and windows).
+
+    The profile of the fit's residual over candidate onsets (the other
+    parameters fitted at each), read where it exceeds its minimum by one
+    noise variance: the residual variance of the fit, never below
+    ``noise_m`` squared. The candidates span +-1 ms about ``t_onset`` and
+    wider, up to ``max_s``, until the profile closes on both sides (a
+    spring-only leg's onset is a gentle bend, known to tenths of a
+    millisecond; a damper's step to microseconds).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    tau = (t - t_onset) / _SCALE_S
+    inside = (tau >= -flight_s / _SCALE_S) & (tau <= contact_s / _SCALE_S)
+    tau, yy = tau[inside], y[inside] - (y[inside][0] if inside.any() else 0.0)
+    if len(tau) < 8:
+        return np.nan
+    half = 1.0
+    while True:
+        step = half / 200.0
+        grid = np.arange(-half, half + 0.5 * step, step)
+        rss, _ = _fit_grid(tau, yy, grid, True)
+        k = int(np.argmin(np.abs(grid)))
+        sigma2 = max(rss[k] / max(len(tau) - 5, 1), noise_m**2)
+        outside = np.flatnonzero(rss > rss[k] + sigma2)
+        left, right = outside[outside < k], outside[outside > k]
+        if (len(left) and len(right)) or 2 * half * _SCALE_S > max_s:
+            lo = grid[left[-1]] + 0.5 * step if len(left) else grid[0]
+            hi = grid[right[0]] - 0.5 * step if len(right) else grid[-1]
+            return float(0.5 * (hi - lo) * _SCALE_S)
+        half *= 2.0
