@@ -156,6 +156,7 @@ DROP_COLUMNS = (
     ("mode", lambda d: d["mode"]),
     ("LO", lambda d: "yes" if d["lifted_off"] else "no"),
     ("E_eff mJ", lambda d: _fmt(d["e_effective_j"], 1e3, 2)),
+    ("u mJ", lambda d: _fmt(d.get("e_effective_uncertainty_j"), 1e3, 2)),
     ("E_load mJ", lambda d: _fmt(d["e_loading_j"], 1e3, 2)),
     ("E_ret mJ", lambda d: _fmt(d["e_return_j"], 1e3, 2)),
     ("c_max mm", lambda d: _fmt(d["max_compression_m"], 1e3, 2)),

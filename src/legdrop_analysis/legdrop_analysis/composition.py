@@ -17,9 +17,11 @@ its drops:
 - E_viscous: E_effective - E_cfriction - E_impact (0 for the spring-only
   setup by construction).
 
-Standard deviations are over trials (ddof = 1); a difference of independent
-means carries the root sum of squares of their standard deviations. The
-spring-only setup's E_viscous is exactly 0 with std 0.
+Standard deviations are over trials (ddof = 1), and each mean's standard
+error is its std / sqrt(n) (0 for a single trial: not known, reported as
+None); a difference of independent means carries the root sum of squares
+of their standard deviations and of their standard errors. The spring-only
+setup's E_viscous is exactly 0 with std and standard error 0.
 
 Plain numpy, no ROS.
 """
@@ -40,23 +42,30 @@ SPRING_ONLY = "spring_only"
 
 @dataclass(frozen=True)
 class Stat:
+    """Mean, standard deviation over trials, their number, and the mean's
+    standard error (None when it is not known: no trial, or one)."""
+
     mean: float | None
     std: float | None
     n: int
+    sem: float | None = None
 
     @staticmethod
     def of(values: Sequence[float]) -> Stat:
         if not values:
             return Stat(None, None, 0)
         arr = np.asarray(values, dtype=np.float64)
-        std = float(arr.std(ddof=1)) if len(arr) > 1 else 0.0
-        return Stat(float(arr.mean()), std, len(arr))
+        if len(arr) == 1:
+            return Stat(float(arr[0]), 0.0, 1, None)
+        std = float(arr.std(ddof=1))
+        return Stat(float(arr.mean()), std, len(arr), std / math.sqrt(len(arr)))
 
 
 def _diff(a: Stat, b: Stat) -> Stat:
     if a.mean is None or b.mean is None:
         return Stat(None, None, 0)
-    return Stat(a.mean - b.mean, math.hypot(a.std or 0.0, b.std or 0.0), min(a.n, b.n))
+    sem = None if a.sem is None or b.sem is None else math.hypot(a.sem, b.sem)
+    return Stat(a.mean - b.mean, math.hypot(a.std or 0.0, b.std or 0.0), min(a.n, b.n), sem)
 
 
 def cut_loop(compression: np.ndarray, force: np.ndarray, c_star: float) -> float | None:
@@ -115,6 +124,7 @@ class SetupComposition:
             out[f"{name}_j"] = stat.mean
             out[f"{name}_std_j"] = stat.std
             out[f"{name}_n"] = stat.n
+            out[f"{name}_sem_j"] = stat.sem
         out["c_star_m"] = self.c_star_m
         out["warnings"] = list(self.warnings)
         return out
@@ -180,7 +190,7 @@ def compose(
             and row.e_effective.mean is not None
             and impact.mean is not None
         ):
-            row.e_viscous = Stat(0.0, 0.0, row.e_effective.n)
+            row.e_viscous = Stat(0.0, 0.0, row.e_effective.n, 0.0)
         else:
             row.e_viscous = _diff(_diff(row.e_effective, row.e_cfriction), impact)
     return rows

@@ -16,6 +16,7 @@ Plain numpy, no ROS.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -104,6 +105,19 @@ def locate_touch_down(
         bracket = contact.t_start - contact.t_before
         std = bracket / math.sqrt(12) if math.isfinite(bracket) else math.nan
         return TouchDown(t_td, y_td, v_td, math.nan, "force", None, std)
+    if math.isfinite(contact.t_before) and onset.t < contact.t_before:
+        # The plate read unloaded at t_before: an onset before it is a bend
+        # of the flight the fit mistook (a clock's misfit, a wobble), not
+        # touch-down; look for it where the force brackets it.
+        with contextlib.suppress(OnsetError):
+            onset = locate_onset(
+                te[te >= w.t0],
+                ye[te >= w.t0],
+                contact.t_before,
+                contact.t_start,
+                flight_s=s.td_flight_s,
+                contact_s=s.td_contact_s,
+            )
     source = "position"
     f_start: float | None = None
     t_std = onset.t_std_s

@@ -69,6 +69,11 @@ SOURCES = (
 #: Standard deviation of the trapezoid's error over one interval h for a
 #: change of slope s at a uniformly random place in it, per s h^2.
 KINK_SPREAD = 1.0 / (2.0 * math.sqrt(180.0))
+#: A kink at u h inside an interval shows in the slope changes of the
+#: samples on either side as (1 - u) s and u s: their squares hold
+#: 1 - 2 u + 2 u^2 of s^2, 2/3 on average; the samples' slope changes are
+#: scaled back by the root of the inverse.
+KINK_SPLIT = math.sqrt(1.5)
 #: Touch-down sources whose time is taken from the position's onset fit, and
 #: those that come from the force samples (they move with the force stamps).
 FROM_POSITION = ("position",)
@@ -297,7 +302,7 @@ def contact_uncertainty(
             inputs.encoder_rate_std_hz / clock.rate_hz, lambda: slope(stretched, 1e-5)
         )
     cov["encoder_clock"] = clock_cov
-    cov["sampling"] = _sampling(weights, pulse=td.source == "impact pulse")
+    cov["sampling"] = sampling_covariance(weights, pulse=td.source == "impact pulse")
     return _combine(cov, lifted)
 
 
@@ -376,9 +381,10 @@ def _event_gradient(
     return out
 
 
-def _sampling(weights: LoopWeights, *, pulse: bool) -> np.ndarray:
-    """The ``sampling`` term (module doc): each force knot's change of slope
-    s, an error of KINK_SPREAD |s| h^2 |dc/dt| at it, independent knots."""
+def sampling_covariance(weights: LoopWeights, *, pulse: bool) -> np.ndarray:
+    """The ``sampling`` term's covariance on (loading, whole loop) (module
+    doc): each force knot's change of slope s, an error of KINK_SPREAD
+    KINK_SPLIT |s| h^2 |dc/dt| at it, the knots independent."""
     t, f, rate = weights.force_knot_t, weights.force_knot_n, weights.compression_rate
     if pulse and len(t) > 2:
         # the flight sample before the pulse's first knot: the force was zero there too
@@ -395,7 +401,7 @@ def _sampling(weights: LoopWeights, *, pulse: bool) -> np.ndarray:
     s[1:-1] = slopes[1:] - slopes[:-1]
     h = np.zeros(len(t))
     h[1:-1] = 0.5 * (dt[1:] + dt[:-1])
-    sigma = KINK_SPREAD * np.abs(s) * h * h * np.abs(rate)
+    sigma = KINK_SPREAD * KINK_SPLIT * np.abs(s) * h * h * np.abs(rate)
     loading = t <= weights.t[weights.mid_stance]
     m = np.column_stack((loading, np.ones(len(t)))) * sigma[:, None]
     return m.T @ m
