@@ -99,21 +99,14 @@ NOT_MET = {
     "lag[viscous-0.8ms]": "trials -34.15, -41.18, -40.53 mJ of 151-154 mJ",
     "lag[coulomb-0.2ms]": "trials -9.40, -9.15, -8.48 mJ of 174-175 mJ",
     "lag[coulomb-0.8ms]": "trials -36.84, -39.48, -40.89 mJ of 174-175 mJ",
-    "foot[foot_viscous]": f"no {UNCERTAINTY} yet; errors -6.59 to +30.27 mJ of 187 mJ",
-    "foot[foot_spring_only]": f"no {UNCERTAINTY} yet; errors -6.93 to +6.97 mJ of 48 mJ",
     "noisy[viscous-no_hold]": "mean -4.18 mJ of 152 mJ",
     "noisy[viscous-fast8]": "mean -1.96 mJ of 152 mJ",
-    "noisy[viscous-drift]": "mean -3.75 mJ of 152 mJ",
     "noisy[coulomb-no_hold]": "mean -3.01 mJ of 174 mJ",
     "noisy[coulomb-slow8]": "mean +2.49 mJ of 174 mJ",
     "noisy[spring_only-no_hold]": "mean -4.23 mJ of 0 mJ",
     "noisy[spring_only-10.4kHz]": "mean -1.75 mJ of 0 mJ",
     "noisy[spring_only-drift]": "mean -3.29 mJ of 0 mJ",
-    "noisy[foot_viscous-no_hold]": "mean -5.82 mJ of 187 mJ",
-    "noisy[foot_viscous-slow8]": "mean -2.04 mJ of 187 mJ",
     "noisy[foot_viscous-drift]": "mean +10.40 mJ of 187 mJ (one trial +34.76 mJ)",
-    "noisy_3_5": f"no {UNCERTAINTY} yet; 60 noisy drops, errors up to 34.76 mJ",
-    "noisy_rms": f"no {UNCERTAINTY} yet; 60 noisy drops, error RMS 5.98 mJ",
 }
 
 
@@ -192,14 +185,12 @@ def all_noisy(bench: Bench) -> list[Scored]:
     return [s for setup in NOISY for timing in TIMINGS for s in noisy_scored(bench, setup, timing)]
 
 
-@xfail(NOT_MET["noisy_3_5"])
 def test_noisy_drops_within_3_5_of_their_stated_uncertainty(bench):
     for s in all_noisy(bench):
         assert s.uncertainty_j is not None, f"no {UNCERTAINTY}: {s.describe()}"
         assert abs(s.error_j) <= 3.5 * s.uncertainty_j, (s.describe(), s.uncertainty_j)
 
 
-@xfail(NOT_MET["noisy_rms"])
 def test_noisy_error_over_uncertainty_has_an_rms_between_0_7_and_1_4(bench):
     scored = all_noisy(bench)
     assert all(s.uncertainty_j for s in scored), f"no {UNCERTAINTY}"
