@@ -19,7 +19,12 @@ Prints the figures README.md states in "Analysis: drops and work loops":
 - overdamped: the overdamped setup's truth (it stops without lift-off);
 - ablation: spring_only drops with the sensor effects switched off in turn;
 - alignment: free drops whose force stamps are put 0.3 ms late, analysed
-  with force_alignment fit (README.md, "The lag of the force stamps").
+  with force_alignment fit (README.md, "The lag of the force stamps");
+- uncertainty: how honest e_effective_uncertainty_j is: per setup, free and
+  slow drops, the foot on its pad and massless, the simulator's sensor
+  noise and four times its force noise: the RMS of error / uncertainty,
+  the largest |error| / uncertainty and the mean uncertainty's largest
+  part.
 
     .venv/bin/python bench/sim_accuracy.py [--trials 5] [--seed 11] [--only accuracy,slow]
 
@@ -332,12 +337,67 @@ def alignment(trials: int, seed: int, lag_s: float = 300e-6) -> None:
         )
 
 
+UNCERTAINTY_PARTS = ("force_noise", "touch_down", "encoder_clock", "sampling", "force_zero")
+
+
+def uncertainty(trials: int, seed: int) -> None:
+    print("\n## error / stated uncertainty of E_effective (against e_loop_j), told nothing")
+    print(
+        "| bench | force noise | setup | drops | n | RMS err mJ | mean u mJ | RMS err/u"
+        " | max |err|/u | largest part |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    pooled: dict[str, list[float]] = {}
+    for bench, foot in (("foot on its pad", {}), ("massless foot", {"foot_mass_kg": 0.0})):
+        for noise in (0.03, 0.12):
+            config = config_from_parameters({**foot, "force_noise_n": noise})
+            for setup in ("spring_only", "diaphragm", "hydraulic_1214H", "hydraulic_1210M"):
+                for mode in ("free", "slow"):
+                    run = simulate_campaign(
+                        setup, mode, trials=trials if mode == "free" else 3,
+                        height_m=0.14 if mode == "free" else None, seed=seed, config=config,
+                    )  # fmt: skip
+                    got = feed(
+                        DropAnalyser(AnalysisSettings(setup=setup)),
+                        run.encoder_table(STAMP0), run.force_table(STAMP0),
+                    )  # fmt: skip
+                    rows = [(first_contact_of(got, d), d) for d in run.drops if d.e_loop_j]
+                    rows = [(r, d) for r, d in rows if r.figures.get("e_effective_j") is not None]
+                    if not rows:
+                        continue
+                    err = np.array([r.figures["e_effective_j"] - d.e_loop_j for r, d in rows])
+                    u = np.array([r.figures["e_effective_uncertainty_j"] for r, _ in rows])
+                    z = err / u
+                    pooled.setdefault(mode, []).extend(z.tolist())
+                    parts = {
+                        k: np.sqrt(
+                            np.mean([r.figures[f"e_effective_u_{k}_j"] ** 2 for r, _ in rows])
+                        )
+                        for k in UNCERTAINTY_PARTS
+                    }
+                    top = max(parts, key=parts.get)
+                    print(
+                        f"| {bench} | {noise:g} N | {setup} | {mode} | {len(z)}"
+                        f" | {1e3 * math.sqrt(np.mean(err**2)):.2f} | {1e3 * u.mean():.2f}"
+                        f" | {math.sqrt(np.mean(z**2)):.2f} | {np.abs(z).max():.2f}"
+                        f" | {top} {1e3 * parts[top]:.2f} |",
+                        flush=True,
+                    )
+    for mode, values in pooled.items():
+        z = np.array(values)
+        print(
+            f"pooled {mode} drops: {len(z)}, RMS err/u {math.sqrt(np.mean(z**2)):.2f},"
+            f" max |err|/u {np.abs(z).max():.2f}, beyond 3.5: {int((np.abs(z) > 3.5).sum())}"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=5)
     parser.add_argument("--seed", type=int, default=11)
     parser.add_argument(
-        "--only", default="accuracy,composition,pulse,slow,overdamped,ablation,alignment"
+        "--only",
+        default="accuracy,composition,pulse,slow,overdamped,ablation,alignment,uncertainty",
     )
     args = parser.parse_args()
     parts = set(args.only.split(","))
@@ -358,6 +418,8 @@ def main() -> None:
         ablation(args.trials, args.seed)
     if "alignment" in parts:
         alignment(args.trials, args.seed)
+    if "uncertainty" in parts:
+        uncertainty(args.trials, args.seed)
     print(f"\n({time.perf_counter() - start:.0f} s)")
 
 

@@ -388,15 +388,19 @@ def onset_time_std(
     max_s: float = 0.032,
 ) -> float:
     """Standard uncertainty (s) of an onset time that :func:`locate_onset`
-    found at ``t_onset`` (touch-down; same samples and windows).
+    found at ``t_onset`` (touch-down; same samples and windows) from the
+    positions' noise ``noise_m`` (RMS, measured where the leg held still).
 
     The profile of the fit's residual over candidate onsets (the other
     parameters fitted at each), read where it exceeds its minimum by one
-    noise variance: the residual variance of the fit, never below
-    ``noise_m`` squared. The candidates span +-1 ms about ``t_onset`` and
-    wider, up to ``max_s``, until the profile closes on both sides (a
-    spring-only leg's onset is a gentle bend, known to tenths of a
-    millisecond; a damper's step to microseconds).
+    noise variance. A misfit of the model (a motion the cubic onset does
+    not follow, positions put at slightly wrong times) is not noise: it
+    would widen the profile without making the onset that uncertain, and
+    is the caller's to assess (contact_uncertainty compares fit windows).
+    The candidates span +-1 ms about ``t_onset`` and wider, up to
+    ``max_s``, until the profile closes on both sides (a spring-only leg's
+    onset is a gentle bend, known to tenths of a millisecond; a damper's
+    step to microseconds).
     """
     t = np.asarray(t, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
@@ -411,7 +415,7 @@ def onset_time_std(
         grid = np.arange(-half, half + 0.5 * step, step)
         rss, _ = _fit_grid(tau, yy, grid, True)
         k = int(np.argmin(np.abs(grid)))
-        sigma2 = max(rss[k] / max(len(tau) - 5, 1), noise_m**2)
+        sigma2 = noise_m**2
         outside = np.flatnonzero(rss > rss[k] + sigma2)
         left, right = outside[outside < k], outside[outside > k]
         if (len(left) and len(right)) or 2 * half * _SCALE_S > max_s:

@@ -245,6 +245,7 @@ def contact_uncertainty(
         lifted_off=lifted, encoder_span=s.encoder_span, force_span=s.force_span,
         force_touch_down=td.force_start,
     )  # fmt: skip
+    base = np.array([loop.e_loading_j, loop.e_effective_j if lifted else loop.e_loading_j])
     by_force = td.source in FROM_FORCE
     by_position = td.source in FROM_POSITION
     cov: dict[str, np.ndarray] = {}
@@ -254,13 +255,13 @@ def contact_uncertainty(
     contact = w.contact
     bump = max(noise.force_n, 1e-3)
     if lifted:
-        d_lo = slope(lambda h: energies(t_end=t_end + h), 2e-6)
+        d_lo = slope(lambda h: energies(t_end=t_end + h), 2e-6, base)
         last = np.flatnonzero((w.tf >= contact.t_start) & (w.tf <= contact.t_last))[-3:]
         lift_off = lambda ff: locate_lift_off(replace(w, ff=ff), s, [])  # noqa: E731
         for j, dt in _event_gradient(lift_off, w.ff, last, bump):
             wf[weights.force_index == j] += d_lo * dt
     if td.source == "position, force zero":
-        d_td = _touch_down_slope(energies, td)
+        d_td = _touch_down_slope(energies, td, base)
         first = np.flatnonzero(w.tf >= contact.t_start)[:3]
         t_of = _touch_down_time(w, mass=mass, setup=setup, s=s, source=td.source)
         for j, dt in _event_gradient(t_of, w.ff, first, bump):
@@ -276,7 +277,7 @@ def contact_uncertainty(
         t_std = touch_down_std(w, td, s, noise.encoder_m)
     elif td.source == "force":
         t_std = inputs.touch_down_std_s
-    cov["touch_down"] = _term(t_std, lambda: _touch_down_slope(energies, td))
+    cov["touch_down"] = _term(t_std, lambda: _touch_down_slope(energies, td, base))
     cov["lift_off"] = np.zeros((2, 2))  # its noise is in force_noise, its shape in sampling
 
     def lagged(h: float) -> np.ndarray:
@@ -285,12 +286,12 @@ def contact_uncertainty(
             y_td=td.y - td.v * h if by_force else td.y,
         )  # fmt: skip
 
-    cov["force_lag"] = _term(inputs.force_lag_std_s, lambda: slope(lagged, 2e-6))
+    cov["force_lag"] = _term(inputs.force_lag_std_s, lambda: slope(lagged, 2e-6, base))
 
     def shifted(h: float) -> np.ndarray:
         return energies(te=w.te + h, t_td=td.t + h if by_position else td.t)
 
-    clock_cov = _term(inputs.encoder_time_std_s, lambda: slope(shifted, 2e-6))
+    clock_cov = _term(inputs.encoder_time_std_s, lambda: slope(shifted, 2e-6, base))
     if clock is not None and clock.rate_hz > 0 and inputs.encoder_rate_std_hz > 0:
 
         def stretched(eps: float) -> np.ndarray:
@@ -299,7 +300,7 @@ def contact_uncertainty(
             return energies(te=te, t_td=t_td)
 
         clock_cov = clock_cov + _term(
-            inputs.encoder_rate_std_hz / clock.rate_hz, lambda: slope(stretched, 1e-5)
+            inputs.encoder_rate_std_hz / clock.rate_hz, lambda: slope(stretched, 1e-5, base)
         )
     cov["encoder_clock"] = clock_cov
     cov["sampling"] = sampling_covariance(weights, pulse=td.source == "impact pulse")
@@ -308,11 +309,12 @@ def contact_uncertainty(
 
 def touch_down_std(w: ContactSamples, td: TouchDown, s: AnalysisSettings, noise_m: float) -> float:
     """Standard uncertainty (s) of a touch-down from the position's onset:
-    the fit's own (its residual's profile, :func:`~legdrop_analysis.
+    the noise's (the fit's residual profile, :func:`~legdrop_analysis.
     touch_down.onset_time_std`) and the onset model's, half the spread of
-    the onsets fitted over half and twice the contact span (a motion
-    after touch-down that the fit's cubic does not follow moves them
-    apart), in quadrature."""
+    the onsets fitted over half and twice the contact span (a motion after
+    touch-down that the fit's cubic does not follow, or positions at
+    slightly wrong times, move them apart), in quadrature; never more than
+    the force's bracket allows."""
     t, y = w.te[w.te >= w.t0], w.ye[w.te >= w.t0]
     fit = onset_time_std(
         t, y, td.t, flight_s=s.td_flight_s, contact_s=s.td_contact_s, noise_m=noise_m
@@ -327,14 +329,24 @@ def touch_down_std(w: ContactSamples, td: TouchDown, s: AnalysisSettings, noise_
             continue
         times.append(onset.t)
     model = 0.5 * (max(times) - min(times))
-    return math.hypot(fit, model) if math.isfinite(fit) else model
+    std = math.hypot(fit, model) if math.isfinite(fit) else model
+    c = w.contact
+    if math.isfinite(c.t_before):
+        # the force brackets touch-down: the plate read unloaded at t_before
+        # and loaded at t_start; no further from the onset than a uniform
+        # spread over that bracket is
+        mid, width = 0.5 * (c.t_before + c.t_start), c.t_start - c.t_before
+        std = min(std, math.sqrt(width * width / 12.0 + (td.t - mid) ** 2))
+    return std
 
 
-def slope(fun: Callable[[float], np.ndarray], h: float) -> np.ndarray:
-    """d fun / dx at 0 (a 2-vector), robust to the jumps a sample crossing
-    leaves in the loop: each component's one-sided difference of smaller
-    size when the two sides disagree (a central one when they agree)."""
-    f0, fp, fm = fun(0.0), fun(h), fun(-h)
+def slope(fun: Callable[[float], np.ndarray], h: float, at: np.ndarray | None = None) -> np.ndarray:
+    """d fun / dx at 0 (a 2-vector; ``at``: fun(0) when known), robust to
+    the jumps a sample crossing leaves in the loop: each component's
+    one-sided difference of smaller size when the two sides disagree (a
+    central one when they agree)."""
+    f0 = fun(0.0) if at is None else at
+    fp, fm = fun(h), fun(-h)
     right, left = (fp - f0) / h, (f0 - fm) / h
     agree = np.abs(right - left) <= 0.5 * np.maximum(np.abs(right), np.abs(left))
     out = np.where(agree, 0.5 * (right + left), np.where(np.abs(right) < np.abs(left), right, left))
@@ -348,9 +360,11 @@ def _term(std: float, sensitivity: Callable[[], np.ndarray]) -> np.ndarray:
     return std**2 * np.outer(d, d)
 
 
-def _touch_down_slope(energies: Callable[..., np.ndarray], td: TouchDown) -> np.ndarray:
+def _touch_down_slope(
+    energies: Callable[..., np.ndarray], td: TouchDown, at: np.ndarray
+) -> np.ndarray:
     """d energies / d t_TD, the hip height moved along the flight."""
-    return slope(lambda h: energies(t_td=td.t + h, y_td=td.y + td.v * h), 2e-6)
+    return slope(lambda h: energies(t_td=td.t + h, y_td=td.y + td.v * h), 2e-6, at)
 
 
 def _touch_down_time(
