@@ -55,7 +55,8 @@ class Bench:
         key = (setups, timing, noisy, lag_s)
         if key not in self._analysed:
             campaign = self.campaign(setups)
-            recording = campaign.record(*sensors(timing, noisy=noisy, lag_s=lag_s), seed=11)
+            seed = 11 + list(TIMINGS).index(timing)  # each timing its own noise
+            recording = campaign.record(*sensors(timing, noisy=noisy, lag_s=lag_s), seed=seed)
             name = f"{'-'.join(setups)}-{timing}-{'noisy' if noisy else 'clean'}-{lag_s}"
             storage = "sqlite3" if noisy else "mcap"
             bag = write_bag(self.folder / name, recording, storage=storage)
@@ -81,32 +82,33 @@ def xfail(reason: str):
     return pytest.mark.xfail(strict=True, reason=reason)
 
 
-#: The checks the analysis does not meet today (encoder_internal_rate_hz
-#: 10400 and no force lag assumed), with the figures these tests measured:
-#: each trial's error of E_effective, or the setup's mean error.
+#: The checks the analysis does not meet today (with its defaults: the
+#: encoder's clock and the force lag found in the data), with the figures
+#: these tests measured: each trial's error of E_effective, or the setup's
+#: mean error. "drift" is a clock that moves 8 % over the recording,
+#: thousands of ppm a second: within a contact it slips further than the
+#: analysis follows (it allows an oscillator's slow drift). With the foot
+#: ringing on its sole in noise the lag's fits scatter (the drops say the
+#: lag is poorly determined), and the 1 kHz force does not resolve its
+#: impact pulse. viscous-slow8: one trial 0.6 mJ past the limit, the
+#: pooled lag of the first drops (-10 +- 17 us) on top of -1.5 mJ.
 NOT_MET = {
-    "clean[viscous-no_hold]": "trials +0.60, -4.72, -4.53 mJ of 151-154 mJ",
-    "clean[viscous-fast8]": "trials -0.87, -1.54, -3.03 mJ of 151-154 mJ",
-    "clean[viscous-drift]": "trials -0.56, -5.33, -3.89 mJ of 151-154 mJ",
-    "clean[coulomb-no_hold]": "trials +0.12, -1.21, -2.52 mJ of 174-175 mJ",
-    "clean[coulomb-slow8]": "trials +5.07, -0.94, +0.21 mJ of 174-175 mJ",
-    "clean[coulomb-fast8]": "trials +2.40, +0.68, -3.21 mJ of 174-175 mJ",
-    "clean[coulomb-drift]": "trials +2.61, -1.94, +0.05 mJ of 174-175 mJ",
-    "clean[spring_only-no_hold]": "trials -3.67, -3.12, -3.61 mJ of 0 mJ",
-    "clean[spring_only-fast8]": "trials -1.10, -0.60, -2.14 mJ of 0 mJ",
-    "clean[spring_only-drift]": "trials -0.95, -0.65, -1.97 mJ of 0 mJ",
-    "lag[viscous-0.2ms]": "trials -8.10, -7.95, -8.78 mJ of 151-154 mJ",
-    "lag[viscous-0.8ms]": "trials -34.15, -41.18, -40.53 mJ of 151-154 mJ",
-    "lag[coulomb-0.2ms]": "trials -9.40, -9.15, -8.48 mJ of 174-175 mJ",
-    "lag[coulomb-0.8ms]": "trials -36.84, -39.48, -40.89 mJ of 174-175 mJ",
-    "noisy[viscous-no_hold]": "mean -4.18 mJ of 152 mJ",
-    "noisy[viscous-fast8]": "mean -1.96 mJ of 152 mJ",
-    "noisy[coulomb-no_hold]": "mean -3.01 mJ of 174 mJ",
-    "noisy[coulomb-slow8]": "mean +2.49 mJ of 174 mJ",
-    "noisy[spring_only-no_hold]": "mean -4.23 mJ of 0 mJ",
-    "noisy[spring_only-10.4kHz]": "mean -1.75 mJ of 0 mJ",
-    "noisy[spring_only-drift]": "mean -3.29 mJ of 0 mJ",
-    "noisy[foot_viscous-drift]": "mean +10.40 mJ of 187 mJ (one trial +34.76 mJ)",
+    "clean[viscous-slow8]": "trials -0.14, -2.09, -0.66 mJ of 151-154 mJ",
+    "clean[viscous-drift]": "trials +0.06, -1.91, -3.69 mJ of 151-154 mJ",
+    "clean[coulomb-drift]": "trials +2.46, -2.36, +0.05 mJ of 174-175 mJ",
+    "clean[spring_only-drift]": "trials -1.04, -0.70, -1.91 mJ of 0 mJ",
+    "foot[foot_viscous]": f"no {UNCERTAINTY} yet; errors -6.31 to +3.98 mJ of 187 mJ",
+    "foot[foot_spring_only]": f"no {UNCERTAINTY} yet; errors -4.32 to +7.12 mJ of 48 mJ",
+    "noisy[viscous-drift]": "mean -3.69 mJ of 152 mJ",
+    "noisy[coulomb-fast8]": "mean -2.44 mJ of 174 mJ",
+    "noisy[spring_only-fast8]": "mean -1.93 mJ of 0 mJ",
+    "noisy[spring_only-drift]": "mean -1.95 mJ of 0 mJ",
+    "noisy[foot_viscous-no_hold]": "mean -3.56 mJ of 187 mJ",
+    "noisy[foot_viscous-10.4kHz]": "mean -1.93 mJ of 187 mJ",
+    "noisy[foot_viscous-slow8]": "mean -3.06 mJ of 187 mJ",
+    "noisy[foot_viscous-fast8]": "mean -2.37 mJ of 187 mJ",
+    "noisy_3_5": f"no {UNCERTAINTY} yet; 60 noisy drops, errors up to 7.14 mJ",
+    "noisy_rms": f"no {UNCERTAINTY} yet; 60 noisy drops, error RMS 2.86 mJ",
 }
 
 
@@ -146,14 +148,28 @@ def test_noise_free_first_contacts_within_1_percent_or_1_5_mJ_with_lagging_force
     assert all(s.within() for s in scored), report(scored)
 
 
+#: "Within its stated uncertainty": the stated figure is one standard
+#: uncertainty, so a drop is held within the expanded uncertainty of
+#: coverage factor 2 (about 95 % for an honest one), and the foot's drops
+#: together to an RMS of error / uncertainty of at most 1.4, as the noisy
+#: drops are.
+COVERAGE = 2.0
+
+
 @pytest.mark.parametrize("foot", [case("foot", foot, id=foot) for foot in FEET])
 def test_noise_free_foot_on_its_sole_within_its_stated_uncertainty(bench, foot):
+    ratios = []
     for timing in TIMINGS:
         scored = bench.scored(FEET, timing, noisy=False, setup=foot)
         assert len(scored) == TRIALS
         for s in scored:
-            assert s.uncertainty_j is not None, f"no {UNCERTAINTY} ({timing}: {report(scored)})"
-            assert abs(s.error_j) <= s.uncertainty_j, (timing, s.describe(), s.uncertainty_j)
+            assert s.uncertainty_j, f"no {UNCERTAINTY} ({timing}: {report(scored)})"
+            assert abs(s.error_j) <= COVERAGE * s.uncertainty_j, (
+                timing, s.describe(), s.uncertainty_j,
+            )  # fmt: skip
+            ratios.append(s.error_j / s.uncertainty_j)
+    rms = math.sqrt(float(np.mean(np.square(ratios))))
+    assert rms <= 1.4, f"RMS of error / uncertainty {rms:.2f} over {len(ratios)} drops"
 
 
 # ----------------------------------------------------------------- noisy
@@ -228,10 +244,6 @@ def test_drop_with_lost_samples_inside_its_contact_is_reported_warn(lossy):
         assert "lost" in scored[k].drop["message"], scored[k].drop["message"]
 
 
-@xfail(
-    "lost samples are reported WARN but counted:"
-    " e_effective_n 3 (1 clean), e_cfriction_n 2 (1 clean)"
-)
 def test_drop_with_lost_samples_is_left_out_of_the_composition(lossy):
     campaign, out = lossy
     scored = match(campaign.first_contacts("free"), out["drops"])

@@ -37,6 +37,11 @@ AUTO = "auto"
 #: spread, within sqrt(3) standard uncertainties), and so is what they
 #: predict; the slow random walk of the rate adds little over seconds.
 CONNECT_SIGMAS = 1.8
+#: A clock whose rate moves so fast that the count of its samples is lost
+#: between flights slips within a contact of SLIP_CONTACT_S; beyond
+#: SLIP_WARN_S (a twentieth of a period) the drop says so.
+SLIP_CONTACT_S = 0.3
+SLIP_WARN_S = 5e-6
 
 
 @dataclass(frozen=True)
@@ -98,12 +103,15 @@ class EncoderClockTracker:
         setting: float | str = AUTO,
         settings: ClockSettings | None = None,
         rate_walk_ppm: float = 1.0,
-        locked_span_s: float = 0.05,
+        locked_span_s: float = 0.03,
+        skip_below_s: float = 1e-6,
     ) -> None:
         self.setting = setting
         self.settings = settings or ClockSettings()
         self.rate_walk_ppm = rate_walk_ppm
         self.locked_span_s = locked_span_s
+        self.skip_below_s = skip_below_s
+        self.skipped = 0  # flights not read: the clock was known to skip_below_s
         self.holds = 0  # flights that showed a hold
         self.plain = 0  # flights that showed none
         self.undecided = 0
@@ -113,6 +121,8 @@ class EncoderClockTracker:
         self._cov = np.zeros((2, 2))
         self._phase_floor = math.inf  # best single phase measurement of the chain
         self.last: SegmentClock | None = None
+        #: the rate's change per second seen when a count was last lost
+        self.drift_per_s = 0.0
 
     @property
     def forced_rate(self) -> float | None:
@@ -121,8 +131,12 @@ class EncoderClockTracker:
     def observe(self, t: np.ndarray, y: np.ndarray) -> SegmentClock | None:
         """Measure one flight's reads (stamps, heights) and take it in. With
         the clock tracked well enough to count its samples into the flight,
-        only the flight's last ``locked_span_s`` is read, from the tracked
-        clock (cheaper, and the rate needs no search)."""
+        only the flight's last ``locked_span_s`` is
+        read, for the phase alone, at the tracked rate: cheap, and the
+        filter still learns the rate from the phases. A flight whose phase
+        is predicted to within ``skip_below_s``, or to within what the best
+        flight so far could tell (a bounce soon after a measured flight), is
+        not read at all. None when nothing was read."""
         forced = self.forced_rate
         if forced == 0.0 or len(t) < 2:
             return None
@@ -130,10 +144,24 @@ class EncoderClockTracker:
         settings = self.settings
         if self._x is not None and self.plain == 0:
             x, cov = self._predict(float(t[-1]))
-            if math.sqrt(max(cov[0, 0], 0.0)) < 0.1 / x[1]:
+            # (nor when one flight could not tell the phase better: the reads'
+            # pattern against the clock's limits every flight alike)
+            if math.sqrt(max(cov[0, 0], 0.0)) < max(self.skip_below_s, self._phase_floor):
+                self.skipped += 1
+                return None  # known well enough: the flight adds nothing worth its cost
+            # Close enough to count the samples into this flight: its phase
+            # alone is read (the search spans a whole period about the
+            # prediction; the result must then connect, or it is read afresh).
+            if 1.5 * CONNECT_SIGMAS * math.sqrt(max(cov[0, 0], 0.0)) < 0.5 / x[1]:
                 prior = (float(x[0]), float(x[1]))
                 settings = replace(settings, max_span_s=self.locked_span_s)
-        segment = measure_clock(t, y, rate_hz=forced, prior=prior, settings=settings)
+        rate = forced if forced is not None or prior is None else prior[1]
+        segment = measure_clock(t, y, rate_hz=rate, prior=prior, settings=settings)
+        if prior is not None and forced is None and not self._fits(segment):
+            # The tracked clock does not read this flight: measure it afresh.
+            self.losses += 1
+            self._x = None
+            segment = measure_clock(t, y, settings=self.settings)
         self.last = segment
         if segment.hold is None:
             self.undecided += 1
@@ -141,43 +169,55 @@ class EncoderClockTracker:
             self.plain += 1
         else:
             self.holds += 1
-            self._update(segment)
+            self._update(segment, phase_only=forced is not None or prior is not None)
         return segment
 
-    def _update(self, seg: SegmentClock) -> None:
+    def _fits(self, seg: SegmentClock) -> bool:
+        """Whether a flight read at the tracked clock is one the clock
+        predicts (its phase within reach of the prediction)."""
+        if seg.hold is not True or self._x is None:
+            return seg.hold is None
+        x, cov = self._predict(seg.phase_s)
+        reach = CONNECT_SIGMAS * (math.sqrt(cov[0, 0]) + seg.phase_std_s)
+        return reach < 0.5 / x[1] and abs(seg.phase_s - x[0]) <= reach + 0.5e-6
+
+    def _update(self, seg: SegmentClock, *, phase_only: bool) -> None:
         z = np.array([seg.phase_s, seg.rate_hz])
-        rate_var = seg.rate_std_hz**2 if self.forced_rate is None else 0.0
-        meas = np.diag([seg.phase_std_s**2, rate_var])
         if self._x is not None:
             x, cov = self._predict(seg.phase_s)
             period = 1.0 / x[1]
-            innovation = z - x
+            innovation = z[0] - x[0]
             # The phase measurements are bounded (the lattices that assign a
             # flight's reads alike: within sqrt(3) standard uncertainties);
             # the count of samples across the gap is sure when the prediction
             # and the measurement cannot reach the neighbouring count.
-            reach = CONNECT_SIGMAS * (math.sqrt(cov[0, 0]) + math.sqrt(meas[0, 0]))
-            if reach < 0.5 * period and abs(innovation[0]) <= reach + 0.5e-6:
-                self._kalman(x, cov, z, meas)
+            reach = CONNECT_SIGMAS * (math.sqrt(cov[0, 0]) + seg.phase_std_s)
+            if reach < 0.5 * period and abs(innovation) <= reach + 0.5e-6:
+                self._kalman(x, cov, z, seg, phase_only)
                 self.connected += 1
                 self._phase_floor = min(self._phase_floor, seg.phase_std_s)
                 return
             self.losses += 1
-        self._x, self._cov = z, meas.copy()
+            # How fast the rate moved since the last flight (per second):
+            # a contact slips by half of it times its duration squared.
+            elapsed = abs(seg.phase_s - float(self._x[0]))
+            if elapsed > 0:
+                self.drift_per_s = abs(seg.rate_hz - float(x[1])) / float(x[1]) / elapsed
+        rate_var = 0.0 if self.forced_rate is not None else seg.rate_std_hz**2
+        self._x, self._cov = z, np.diag([seg.phase_std_s**2, rate_var])
         self.connected = 1
         self._phase_floor = seg.phase_std_s
 
-    def _kalman(self, x: np.ndarray, cov: np.ndarray, z: np.ndarray, meas: np.ndarray) -> None:
-        if self.forced_rate is not None:  # the rate is no unknown: phase only
-            gain = cov[0, 0] / (cov[0, 0] + meas[0, 0])
-            x = x.copy()
-            x[0] += gain * (z[0] - x[0])
-            cov = cov.copy()
-            cov[0, 0] *= 1 - gain
-            self._x, self._cov = x, cov
+    def _kalman(
+        self, x: np.ndarray, cov: np.ndarray, z: np.ndarray, seg: SegmentClock, phase_only: bool
+    ) -> None:
+        if phase_only:  # H = [1, 0]: the rate learns through its correlation
+            gain = cov[:, 0] / (cov[0, 0] + seg.phase_std_s**2)
+            self._x = x + gain * (z[0] - x[0])
+            self._cov = cov - np.outer(gain, cov[0, :])
             return
-        s = cov + meas
-        gain = cov @ np.linalg.inv(s)
+        meas = np.diag([seg.phase_std_s**2, seg.rate_std_hz**2])
+        gain = cov @ np.linalg.inv(cov + meas)
         self._x = x + gain @ (z - x)
         self._cov = (np.eye(2) - gain) @ cov
 
@@ -236,6 +276,13 @@ class EncoderClockTracker:
                 f"the encoder clock's phase is lost since the last flight measured"
                 f" ({phase_std * 1e6:.0f} us): positions put half a period before their reads",
             )  # fmt: skip
+        warning = conflict
+        slip = 0.5 * self.drift_per_s * SLIP_CONTACT_S**2
+        if self.connected == 1 and slip > SLIP_WARN_S:
+            warning = (
+                f"the encoder's clock drifts {self.drift_per_s * 1e6:.0f} ppm a second: within"
+                f" a contact its samples slip by up to {slip * 1e6:.0f} us"
+            )
         return ClockEstimate(
-            True, float(x[1]), rate_std, float(x[0]), phase_std, source, self.connected, conflict
+            True, float(x[1]), rate_std, float(x[0]), phase_std, source, self.connected, warning
         )

@@ -30,11 +30,11 @@ from legdrop_analysis.contact_analysis import (
     bounce_number,
     contact_figures,
     drop_mode,
+    incompleteness,
     lift_off_from_position,
     lift_off_std,
     locate_lift_off,
     locate_touch_down,
-    loss_warnings,
 )
 from legdrop_analysis.contact_scan import Contact, ContactScanner
 from legdrop_analysis.drop_result import (
@@ -109,7 +109,8 @@ class DropAnalyser:
 
     def update_settings(self, settings: AnalysisSettings) -> None:
         """New settings apply to the contacts analysed from now on (a new
-        encoder_internal_rate_hz starts the clock's estimate afresh)."""
+        encoder_internal_rate_hz starts the sensors' timing afresh: the
+        clock, and the lag fits made on positions timed by the old one)."""
         if settings.encoder_internal_rate_hz != self.settings.encoder_internal_rate_hz:
             self.timing = SensorTiming(settings)
         self.settings = settings
@@ -313,7 +314,7 @@ class DropAnalyser:
         mode = drop_mode(td, condition, bounce, s, warnings)
         losses_e = self.encoder.losses(td.t, t_end)
         losses_f = self.force.losses(td.t, t_end)
-        loss_warnings(losses_e, losses_f, warnings)
+        completeness = self._completeness(w.t0, contact.t_release + s.lookahead_s, warnings)
         figures = contact_figures(
             index=self._drop_index,
             s=s,
@@ -333,6 +334,7 @@ class DropAnalyser:
             self.encoder, self.force, *self.timing.flight_window(contact, s)
         )
         figures.update(_timing_figures(clock, lag))
+        figures.update(completeness)
         figures["force_noise_n"] = plain_value(noise.force_n)
         figures["encoder_noise_rest_m"] = plain_value(noise.encoder_rest_m)
         segment = self.timing.clock.last
@@ -361,6 +363,28 @@ class DropAnalyser:
             self.drops += 1
         return result
 
+    def _completeness(self, t0: float, t1: float, warnings: list[str]) -> dict[str, object]:
+        """Whether both streams are whole from ``t0`` (the flight before
+        touch-down) to ``t1`` (lift-off and the look-ahead); the figures
+        that say so, and a warning when they are not."""
+        s = self.settings
+        lost_e, lost_f = self.encoder.losses(t0, t1), self.force.losses(t0, t1)
+        incomplete = incompleteness(lost_e, lost_f, (ENCODER.rate_hz, FORCE.rate_hz))
+        if incomplete:
+            warnings.append(
+                f"samples lost or unusable from the flight before touch-down to lift-off:"
+                f" {incomplete};"
+                + (" kept in" if s.include_flagged else " left out of")
+                + " the composition and plots"
+                + ("" if s.include_flagged else " (include_flagged takes it in)")
+            )
+        return {
+            "samples_complete": not incomplete,
+            "samples_incomplete_why": incomplete or None,
+            "encoder_lost_ms": (lost_e.missing + lost_e.flagged) / ENCODER.rate_hz * 1e3,
+            "force_lost_ms": (lost_f.missing + lost_f.flagged) / FORCE.rate_hz * 1e3,
+        }
+
 
 def _timing_figures(clock: ClockEstimate, lag: ForceLag) -> dict[str, object]:
     """The figures that say which sensor timing a contact was analysed with."""
@@ -375,9 +399,9 @@ def _timing_figures(clock: ClockEstimate, lag: ForceLag) -> dict[str, object]:
         "force_lag_std_s": plain_value(lag.std_s),
         "force_lag_from": lag.source,
     }
-    if fit is not None:
-        figures["force_lag_fit_s"] = plain_value(fit.lag_s)
-        figures["force_lag_fit_std_s"] = plain_value(fit.std_s)
-        figures["force_lag_fit_mass_kg"] = plain_value(fit.mass_kg)
-        figures["force_lag_fit_refused"] = None if fit.ok else fit.reason
+    # (a contact the lag was not fitted on has all four None)
+    figures["force_lag_fit_s"] = plain_value(fit.lag_s) if fit else None
+    figures["force_lag_fit_std_s"] = plain_value(fit.std_s) if fit else None
+    figures["force_lag_fit_mass_kg"] = plain_value(fit.mass_kg) if fit else None
+    figures["force_lag_fit_refused"] = None if fit is None or fit.ok else fit.reason
     return figures
