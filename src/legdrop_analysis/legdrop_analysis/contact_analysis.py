@@ -16,6 +16,7 @@ Plain numpy, no ROS.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -107,6 +108,19 @@ def locate_touch_down(
         bracket = contact.t_start - contact.t_before
         std = bracket / math.sqrt(12) if math.isfinite(bracket) else math.nan
         return TouchDown(t_td, y_td, v_td, math.nan, "force", None, std)
+    if math.isfinite(contact.t_before) and onset.t < contact.t_before:
+        # The plate read unloaded at t_before: an onset before it is a bend
+        # of the flight the fit mistook (a clock's misfit, a wobble), not
+        # touch-down; look for it where the force brackets it.
+        with contextlib.suppress(OnsetError):
+            onset = locate_onset(
+                te[te >= w.t0],
+                ye[te >= w.t0],
+                contact.t_before,
+                contact.t_start,
+                flight_s=s.td_flight_s,
+                contact_s=s.td_contact_s,
+            )
     source = "position"
     f_start: float | None = None
     t_std = onset.t_std_s
@@ -125,22 +139,22 @@ def locate_touch_down(
         # of it; taking it for an impact pulse would start the loop at
         # the last flight sample with a ramp of invented force.
         f_hip = math.inf
-    if t_rise is not None and (
+    rising = t_rise is not None and (
         float(np.interp(onset.t, [t_rise, tf[first][0]], [0.0, ff[first][0]])) > f_hip
-    ):
-        # ... and the first samples trace its rise back: that is touch-down
-        t_new, f_start = t_rise, 0.0
-        source = "force rise"
-    elif (
+    )
+    if rising or (
         first.any()
         and math.isfinite(contact.t_before)
         and extrapolate_start(tf[first], ff[first], onset.t, 3) > f_hip
     ):
-        # ... but the samples came after its peak: where it began between
-        # the last flight sample and the first contact sample is unknown,
-        # and extrapolating the falling samples back invents force. The
-        # pulse is taken to rise from zero at the last flight sample (the
-        # plain trapezoid over the samples; README.md, known limits).
+        # ... whether the first samples trace its rise back or came after
+        # its peak, where it began between the last flight sample and the
+        # first contact sample is not resolved. The pulse is taken to rise
+        # from zero at the last flight sample: the trapezoid over the
+        # uniform sample grid from there is unbiased whatever the pulse's
+        # shape and wherever it began (its scatter is the uncertainty's
+        # sampling part; docs/analysis-accuracy.md). Starting the ramp at
+        # the traced rise instead underestimates a rounded pulse's area.
         t_new, f_start = min(onset.t, contact.t_before), 0.0
         source = "impact pulse"
         t_std = (contact.t_start - contact.t_before) / math.sqrt(12)
