@@ -37,6 +37,9 @@ encoder_node:
     rt_priority: 80
     cpu: 3
     spin_s: 0.00006
+    # The node's own process: a larger share of a busy Pi (docs/bench-and-pi.md;
+    # below 0 needs a nice limit in /etc/security/limits.d).
+    nice: -10
 
 # Arduino Uno force channel over USB serial (DESIGN.md 5).
 force_bridge_node:
@@ -56,6 +59,10 @@ force_bridge_node:
     retry_period_s: 1.0       # a missing port is tried again this often
     open_timeout_s: 0.0       # > 0: exit if the port has not opened by then
     usb_latency_s: 0.0        # least USB latency beyond the frame's own bytes, if measured
+    # The serial reader keeps the port's buffer empty on a busy Pi: its own
+    # real-time priority (below the sampler's), and the node's share.
+    reader_rt_priority: 70
+    nice: -10
 
 # Drop segmentation and work loops (DESIGN.md 2). Every parameter can be
 # changed at run time: ros2 param set /analysis_node force_span_samples 5

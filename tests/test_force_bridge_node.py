@@ -265,9 +265,12 @@ def test_the_bench_file_sets_only_parameters_the_node_has(make_node, tmp_path):
         declared = {name: node.get_parameter(name).value for name in params}
     finally:
         node.link.stop()
-    # Every key is a parameter of the node, and its defaults are the file's.
+    # Every key is a parameter of the node, and its defaults are the file's, but
+    # for the port and the bench's priorities (the defaults leave scheduling alone).
     assert declared.pop("port") == str(tmp_path / "none")
-    assert declared == {k: v for k, v in params.items() if k != "port"}
+    assert (declared.pop("nice"), declared.pop("reader_rt_priority")) == (0, 0)
+    mine = ("port", "nice", "reader_rt_priority")
+    assert declared == {k: v for k, v in params.items() if k not in mine}
 
 
 def test_calibration_changes_at_run_time_and_other_parameters_do_not(make_node, tmp_path):

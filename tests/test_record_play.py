@@ -144,7 +144,10 @@ def test_record_closes_the_bag_cleanly_on_sigterm(launch, tmp_path):
     out = tmp_path / "bag"
     recorder = launch("legdrop-record", str(out))
     launch("condition_node", "--ros-args", "-p", "setup:=diaphragm")
-    time.sleep(2.0)
+    # the recorder's status line (every 5 s) says when the condition is in
+    deadline = time.monotonic() + 60.0
+    while "legdrop/condition 1" not in recorder.output() and time.monotonic() < deadline:
+        time.sleep(0.2)
     recorder.process.send_signal(signal.SIGTERM)
     recorder.wait(timeout=30)
     assert "legdrop/condition: 1 received, 1 in the bag" in recorder.output()

@@ -27,7 +27,6 @@ is the clock of the sample stamps.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
@@ -41,12 +40,18 @@ from pathlib import Path
 import numpy as np
 
 from legdrop_daq.arduino_standin import ArduinoStandIn
+from legdrop_daq.cli import ArgumentParser, float_range, int_range
+from legdrop_daq.contract import DROP_MODES
 from legdrop_daq.force_channel import ForceCalibration
 from legdrop_sim.campaign import Campaign, DropTruth, simulate_campaign
+from legdrop_sim.config import NAMED_SETUPS
 
 #: Calibration of the emulated force channel: 10 N per volt and an amplifier
 #: output of 0.25 V at 0 N, so that 5 V spans -2.5 N .. 47.5 N.
 EMULATED_CALIBRATION = ForceCalibration(newtons_per_volt=10.0, zero_n=2.5)
+
+#: What each node's log says once it runs.
+_READY = {"condition_node": "condition:", "encoder_node": "sampling", "force_bridge_node": "opened"}
 
 _TIME_FIELDS = ("t_start_s", "t_touch_down_s", "t_mid_stance_s", "t_lift_off_s",
                 "t_peak_force_s", "t_rest_s", "t_end_s")  # fmt: skip
@@ -84,6 +89,16 @@ class EmulatedBenchConfig:
     #: it the force stamps' lag wandered more (up to 0.76 ms, against 0.51 ms
     #: in three runs with the busy-wait).
     encoder_spin_s: float = 50e-6
+    #: SCHED_FIFO priority of the Arduino stand-in's sending thread (0 =
+    #: normal scheduling): like the hardware, it keeps its rate on a busy host.
+    standin_rt_priority: int = 60
+    #: SCHED_FIFO priority of force_bridge_node's serial reader (0 = normal), as
+    #: config/bench.yaml gives it on the bench
+    reader_rt_priority: int = 40
+    #: niceness of the node processes (given with ``nice -n`` from their start): a
+    #: larger share of a busy machine, as config/bench.yaml's ``nice`` gives the
+    #: bench's nodes; 0 = as this process. Where it is not permitted they run as is.
+    node_nice: int = -10
     #: extra ROS arguments for every node (e.g. a namespace remap)
     ros_args: tuple[str, ...] = ()
 
@@ -155,12 +170,14 @@ class EmulatedBench:
 
     # -- running
 
-    def _force_at(self, t_host: float) -> float:
-        force = float(self.ground_force(t_host)[0])
-        return force + float(self._rng.normal(0.0, self.config.force_noise_n))
+    def _force_at(self, t_host: np.ndarray) -> np.ndarray:
+        force = self.ground_force(t_host)
+        return force + self._rng.normal(0.0, self.config.force_noise_n, np.shape(force))
 
     def _start(self, name: str, *params: str) -> None:
         args = [str(self.bin_dir / name), "--ros-args", *self.config.ros_args]
+        if self.config.node_nice:
+            args = ["nice", "-n", str(self.config.node_nice), *args]
         for param in params:
             args += ["-p", param]
         log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed with the process
@@ -171,9 +188,9 @@ class EmulatedBench:
 
     def start(self) -> EmulatedBench:
         cfg = self.config
-        self.t0 = time.time() + cfg.lead_s
         trajectory = self.workdir / "hip_height.npz"
         write_trajectory(self.campaign, trajectory, cfg.trajectory_rate_hz)
+        self.t0 = time.time() + cfg.lead_s
         cal = cfg.calibration
         self.standin = ArduinoStandIn(
             self._force_at,
@@ -183,6 +200,8 @@ class EmulatedBench:
             micros_start_us=cfg.micros_start_us,
             waveform_clock="host",
             seed=cfg.seed,
+            vectorized=True,
+            rt_priority=cfg.standin_rt_priority,
         ).start()
         condition = self.campaign.condition
         self._start(
@@ -198,8 +217,33 @@ class EmulatedBench:
             "force_bridge_node", f"port:={self.standin.port}",
             f"newtons_per_volt:={cal.newtons_per_volt!r}", f"zero_n:={cal.zero_n!r}",
             f"adc_reference_v:={cal.adc_reference_v!r}",
+            f"reader_rt_priority:={cfg.reader_rt_priority}",
         )  # fmt: skip
         return self
+
+    def ready(self) -> bool:
+        """True once every node has said it runs (its log's first line of work)."""
+        for name, mark in _READY.items():
+            log = self.log_dir / f"{name}.log"
+            if not log.exists() or mark not in log.read_text(errors="replace"):
+                return False
+        return True
+
+    def wait_ready(self, timeout_s: float) -> float | None:
+        """Wait until the nodes run; how long after the campaign's start that
+        was (None: before it). RuntimeError if a node exits or ``timeout_s``
+        passes."""
+        deadline = time.monotonic() + timeout_s
+        while not self.ready():
+            name = self.failed()
+            if name is not None:
+                raise RuntimeError(f"{name} exited: see {self.log_dir / (name + '.log')}")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the nodes did not start within {timeout_s:g} s")
+            time.sleep(0.05)
+        assert self.t0 is not None
+        late = time.time() - self.t0
+        return late if late > 0 else None
 
     def failed(self) -> str | None:
         """The name of a node process that has exited, if any."""
@@ -222,7 +266,7 @@ class EmulatedBench:
                 process.send_signal(signal.SIGINT)
         for process in self.processes.values():
             try:
-                process.wait(timeout=15)
+                process.wait(timeout=60)
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
@@ -244,26 +288,53 @@ def main(argv: list[str] | None = None) -> int:
     if "--ros-args" in argv:
         k = argv.index("--ros-args")
         argv, ros_args = argv[:k], argv[k + 1 :]
-    parser = argparse.ArgumentParser(
+    defaults = EmulatedBenchConfig()
+    parser = ArgumentParser(
         prog="legdrop-emulated-bench",
         description="Run one simulated campaign through the real acquisition nodes.",
     )
-    parser.add_argument("--setup", default="spring_only")
-    parser.add_argument("--mode", choices=("free", "slow"), default="free")
-    parser.add_argument("--trials", type=int, default=3)
-    parser.add_argument("--height", type=float, default=0.14)
-    parser.add_argument("--mass", type=float, default=0.408)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--crystal-ppm", type=float, default=80.0)
     parser.add_argument(
-        "--rt-priority", type=int, default=50, help="the encoder sampler's SCHED_FIFO priority"
+        "--setup", choices=sorted(NAMED_SETUPS), default=defaults.setup, help="the leg's set-up"
     )
-    parser.add_argument("--truth", help="write the drops' truth (host-clock times) as JSON")
+    parser.add_argument(
+        "--mode", choices=DROP_MODES, default=defaults.mode,
+        help="free: released from --height; slow: lowered by hand",
+    )  # fmt: skip
+    parser.add_argument(
+        "--trials", type=int_range(1, 1000), default=defaults.trials, help="drops in the campaign"
+    )
+    parser.add_argument(
+        "--height", type=float_range(0.0, 1.0, low_open=True), default=defaults.height_m,
+        metavar="M", help="free drops: foot clearance at release, m",
+    )  # fmt: skip
+    parser.add_argument(
+        "--mass", type=float_range(0.0, 100.0, low_open=True), default=defaults.mass_kg,
+        metavar="KG", help="drop mass, kg",
+    )  # fmt: skip
+    parser.add_argument(
+        "--seed", type=int_range(0, 2**32 - 1), default=defaults.seed,
+        help="seed of the campaign's variation and noise",
+    )  # fmt: skip
+    parser.add_argument(
+        "--crystal-ppm", type=float_range(-10_000.0, 10_000.0), default=defaults.crystal_ppm,
+        metavar="PPM", help="the emulated Arduino's crystal error against the host's clock",
+    )  # fmt: skip
+    parser.add_argument(
+        "--rt-priority", type=int_range(0, 99), default=defaults.encoder_rt_priority,
+        help="the encoder sampler's SCHED_FIFO priority; 0 = normal scheduling",
+    )  # fmt: skip
+    parser.add_argument(
+        "--nice", type=int_range(-20, 19), default=defaults.node_nice,
+        help="niceness of the node processes; 0 = as this command",
+    )  # fmt: skip
+    parser.add_argument(
+        "--truth", metavar="FILE", help="write the drops' truth (host-clock times) as JSON"
+    )
     args = parser.parse_args(argv)
     config = EmulatedBenchConfig(
         setup=args.setup, mode=args.mode, trials=args.trials, height_m=args.height,
         mass_kg=args.mass, seed=args.seed, crystal_ppm=args.crystal_ppm,
-        encoder_rt_priority=args.rt_priority, ros_args=tuple(ros_args),
+        encoder_rt_priority=args.rt_priority, node_nice=args.nice, ros_args=tuple(ros_args),
     )  # fmt: skip
     try:
         bench = EmulatedBench(config)
@@ -276,6 +347,13 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     try:
         with bench:
+            late = bench.wait_ready(config.lead_s + 60.0)
+            if late is not None:
+                print(
+                    f"legdrop-emulated-bench: the nodes started {late:.1f} s after the campaign's"
+                    " start (a busy machine): its first seconds are not in the streams",
+                    file=sys.stderr, flush=True,
+                )  # fmt: skip
             if args.truth:
                 Path(args.truth).write_text(
                     json.dumps([d.to_dict() for d in bench.truth], indent=1) + "\n"

@@ -33,6 +33,15 @@ the node's whole serial path runs.
   the bridge's least-latency bound holds as it does on the hardware; then
   bytes are written in bursts every ``burst_s`` (a random interval between
   the two values), as USB serial delivers them.
+- ``vectorized``: ``waveform`` takes an array of times and returns one
+  value each, so a burst of samples costs one call (a waveform that is slow
+  per call would otherwise make the stand-in fall behind its own clock).
+- ``rt_priority``: the sending thread's SCHED_FIFO priority (0 = normal
+  scheduling; where it is not permitted it stays at normal priority), so
+  the device keeps its rate on a busy host, as hardware does. Whatever the
+  stand-in sends and the pty cannot take (the bridge does not read fast
+  enough) is lost there, as on a USB serial port, and counted in
+  ``bytes_dropped``; the bridge sees the gap in seq.
 - ``unplug()`` closes the pty (the bridge's reads fail as when a USB cable
   is pulled) and removes the link; ``replug()`` makes a new pty behind the
   same link.
@@ -100,6 +109,8 @@ class ArduinoStandIn:
         seed: int = 0,
         waveform_clock: str = "device",
         wire_latency_us: float | None = None,
+        vectorized: bool = False,
+        rt_priority: int = 0,
     ) -> None:
         if waveform_clock not in ("device", "host"):
             raise StandInError(f"waveform_clock must be 'device' or 'host', got {waveform_clock!r}")
@@ -120,13 +131,17 @@ class ArduinoStandIn:
         if not (math.isfinite(self.wire_latency_us) and self.wire_latency_us >= 0):
             raise StandInError(f"wire_latency_us must be >= 0, got {wire_latency_us!r}")
         self.clock = clock
+        self.vectorized = vectorized
+        if not 0 <= rt_priority <= 99:
+            raise StandInError(f"rt_priority must be 0 (off) or 1..99, got {rt_priority!r}")
+        self.rt_priority = int(rt_priority)
         self._rng = np.random.default_rng(seed)
         self._lock = threading.Lock()
         self._master: int | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._inject = bytearray()
-        self._rows: list[tuple[int, int, float, int, int, int]] = []
+        self._rows: list[np.ndarray] = []
         self._running = False  # the device is powered and sampling
         self._listened = False  # somebody had the port open at the last look
         self._muted = False
@@ -201,7 +216,9 @@ class ArduinoStandIn:
         (not wrapped), its counts, and whether it was sent (1) or taken
         while nobody listened (0)."""
         with self._lock:
-            return np.array(self._rows, dtype=np.float64).reshape(-1, len(TRUTH_COLUMNS))
+            if not self._rows:
+                return np.empty((0, len(TRUTH_COLUMNS)))
+            return np.concatenate(self._rows)
 
     # ------------------------------------------------------------------
 
@@ -221,13 +238,19 @@ class ArduinoStandIn:
     def _host_s(self, device_us: float) -> float:
         return self._boot_host + (device_us - self._boot_us) / (1e6 * (1 + self.crystal_ppm * 1e-6))
 
-    def _counts(self, t_s: float) -> int:
-        value = self.waveform(t_s)
+    def _counts(self, t_s: np.ndarray) -> np.ndarray:
+        """ADC counts of the samples taken at times ``t_s`` (waveform's clock)."""
+        if self.vectorized:
+            values = np.asarray(self.waveform(t_s), dtype=np.float64).reshape(len(t_s))
+        else:
+            values = np.array([self.waveform(float(t)) for t in t_s], dtype=np.float64)
         if self.calibration is not None:
-            return int(self.calibration.to_counts(value))
-        if not math.isfinite(value):
-            raise StandInError(f"waveform({t_s}) gave {value!r} counts")
-        return min(max(math.floor(value), 0), ADC_MAX_COUNT)
+            return self.calibration.to_counts(values)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise StandInError(f"waveform({t_s[k]}) gave {values[k]!r} counts")
+        return np.clip(np.floor(values), 0, ADC_MAX_COUNT).astype(np.int64)
 
     def _open_pty(self) -> None:
         master, slave = os.openpty()
@@ -264,6 +287,11 @@ class ArduinoStandIn:
         return True
 
     def _run(self) -> None:
+        if self.rt_priority > 0:
+            # This thread only (Linux schedules threads): a device keeps its
+            # rate whatever else the host runs.
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
         while not self._stop.is_set():
             with self._lock:
                 self._send_due(self.clock())
@@ -281,22 +309,29 @@ class ArduinoStandIn:
         out = bytearray(self._inject) if listening else bytearray()
         self._inject.clear()
         now_us = self._device_us(now)
-        while True:
-            t_us = self._boot_us + self._next_k * SAMPLE_PERIOD_US
-            if t_us + self.wire_latency_us > now_us:  # its last byte is not off the UART yet
-                break
-            seq = self._next_k - 1
+        # every sample whose frame's last byte is off the UART by now
+        last_k = math.floor((now_us - self.wire_latency_us - self._boot_us) / SAMPLE_PERIOD_US)
+        if last_k >= self._next_k:
+            k = np.arange(self._next_k, last_k + 1, dtype=np.int64)
+            t_us = self._boot_us + k * SAMPLE_PERIOD_US
+            host_s = self._host_s(t_us)
             counts = self._counts(
-                self._host_s(t_us)
-                if self.waveform_clock == "host"
-                else (t_us - self._boot_us) * 1e-6
+                host_s if self.waveform_clock == "host" else (t_us - self._boot_us) * 1e-6
             )
-            self._rows.append((self.boots, seq, self._host_s(t_us), t_us, counts, int(listening)))
+            rows = np.empty((len(k), len(TRUTH_COLUMNS)))
+            rows[:, 0] = self.boots
+            rows[:, 1] = k - 1  # seq before wrapping
+            rows[:, 2] = host_s
+            rows[:, 3] = t_us
+            rows[:, 4] = counts
+            rows[:, 5] = int(listening)
+            self._rows.append(rows)
             if listening:
-                out += encode_frame(TYPE_SAMPLE, seq, t_us, counts)
-                self._last_seq_sent = seq
-                self.frames_sent += 1
-            self._next_k += 1
+                for seq, t, c in zip((k - 1).tolist(), t_us.tolist(), counts.tolist(), strict=True):
+                    out += encode_frame(TYPE_SAMPLE, seq, t, c)
+                self._last_seq_sent = int(k[-1]) - 1
+                self.frames_sent += len(k)
+            self._next_k = last_k + 1
         if now_us >= self._next_status_us:
             self._next_status_us += STATUS_PERIOD_US
             if listening and self._last_seq_sent is not None:

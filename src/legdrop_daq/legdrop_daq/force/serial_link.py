@@ -8,6 +8,11 @@ opened or a read fails (the cable was pulled, the device node vanished), it
 closes the port, says so once through ``on_state`` and tries again every
 ``retry_period_s`` until it opens again.
 
+With ``rt_priority`` the reader thread runs at that SCHED_FIFO priority, so
+it empties the port's kernel buffer (about 1.5 s of the force stream on a
+pseudo-terminal, several seconds on a USB serial port) however busy the
+machine is.
+
 No ROS here: the node gives a clock and the callbacks.
 """
 
@@ -77,6 +82,7 @@ class SerialLink:
         clock: Callable[[], float] = time.time,
         retry_period_s: float = 1.0,
         name: str = "serial",
+        rt_priority: int = 0,
     ) -> None:
         self._opener = opener
         self._on_data = on_data
@@ -85,6 +91,11 @@ class SerialLink:
         self._clock = clock
         self.retry_period_s = retry_period_s
         self.name = name
+        if not 0 <= rt_priority <= 99:
+            raise ValueError(f"rt_priority must be 0 (off) or 1..99, got {rt_priority}")
+        self.rt_priority = rt_priority
+        #: why the reader runs at normal priority although asked otherwise, or ""
+        self.priority_warning = ""
         self.state = LinkState.WAITING
         self.opens = 0
         self.failures = 0
@@ -103,6 +114,16 @@ class SerialLink:
             self._thread = None
 
     def _run(self) -> None:
+        if self.rt_priority:
+            # This thread only (Linux schedules threads): the reader then wakes
+            # as bytes come however busy the machine is; it does little else.
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            except OSError as exc:
+                self.priority_warning = (
+                    f"no real-time priority {self.rt_priority} for the reader of {self.name}"
+                    f" ({exc.strerror}): it reads at normal priority"
+                )
         reported = False
         while not self._stop.is_set():
             try:

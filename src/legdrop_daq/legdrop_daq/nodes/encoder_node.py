@@ -65,13 +65,15 @@ from legdrop_daq.encoder.emulator import SineMotion, TrajectoryMotion
 from legdrop_daq.encoder.sampler import SLOT_DTYPE, Sampler, SamplerConfig
 from legdrop_daq.encoder.stream import ClockMap, EncoderPipeline
 from legdrop_daq.nodes.main import run_node
-from legdrop_daq.nodes.params import check_float, declare_float, declare_int
+from legdrop_daq.nodes.params import check_float, declare_float, declare_int, declare_nice
 
 #: Batches one drain publishes at most; a backlog goes out over several drains
 #: (three per batch period: twice real time). Bursts of ten per drain lost
 #: batches on a loaded machine: a subscriber that falls behind by a reliable
 #: keep-last(100) history loses the oldest.
-_MAX_BATCHES_PER_DRAIN = 3
+#: Time one drain may spend publishing a backlog (after a stall) before it
+#: lets the other callbacks run; the rest goes out at the next drain.
+_DRAIN_BUDGET_S = 0.05
 
 _LEVEL = {
     as5311.MagnetState.OK: DiagnosticStatus.OK,
@@ -83,6 +85,7 @@ _LEVEL = {
 class EncoderNode(Node):
     def __init__(self, *, handle_signals: bool = False, **kwargs: Any) -> None:
         super().__init__("encoder_node", **kwargs)
+        declare_nice(self)
         backend = self.declare_parameter("backend", "spidev").value
         if backend not in BACKENDS:
             raise ValueError(
@@ -261,16 +264,19 @@ class EncoderNode(Node):
         ):
             self.finished.set_result(True)
 
-    def _publish_batch(self, slots: np.ndarray, max_batches: int = _MAX_BATCHES_PER_DRAIN) -> bool:
+    def _publish_batch(self, slots: np.ndarray, budget_s: float = _DRAIN_BUDGET_S) -> bool:
         """Publish drained slots in batches of the usual size; True when none are left.
 
         After a stall (or while waiting for subscribers) the ring holds more
-        than one batch period. At most ``max_batches`` go out per call, the
-        rest waits for the next drain.
+        than one batch period. Batches go out until the backlog is empty or
+        ``budget_s`` has been spent, so a node that was held up catches up as
+        fast as it can (a fixed number of batches per drain would fall
+        further behind whenever the drains themselves come late).
         """
         if len(slots):
             self._backlog = np.concatenate((self._backlog, slots)) if len(self._backlog) else slots
-        for _ in range(max_batches):
+        start = time.monotonic()
+        while time.monotonic() - start < budget_s:
             if not len(self._backlog):
                 return True
             chunk, self._backlog = (

@@ -58,7 +58,7 @@ from legdrop_daq.force.calibration import UNO_DEFAULT_REFERENCE_V, ForceCalibrat
 from legdrop_daq.force.protocol import BAUD
 from legdrop_daq.force.serial_link import LinkState, SerialLink, pyserial_opener
 from legdrop_daq.nodes.main import run_node
-from legdrop_daq.nodes.params import check_float, declare_float, declare_int
+from legdrop_daq.nodes.params import check_float, declare_float, declare_int, declare_nice
 
 _CALIBRATION = ("newtons_per_volt", "zero_n", "adc_reference_v")
 _DIAGNOSTICS_PERIOD_S = 1.0
@@ -72,6 +72,7 @@ def _time_msg(stamp_s: float) -> Time:
 class ForceBridgeNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("force_bridge_node", **kwargs)
+        declare_nice(self)
         self.port = self.declare_parameter(
             "port", "/dev/ttyACM0", ParameterDescriptor(description="the Arduino's serial port")
         ).value
@@ -108,6 +109,11 @@ class ForceBridgeNode(Node):
             "exit (status 1) if the port has not opened this long after start; 0 = retry forever",
             minimum=0.0,
         )
+        reader_rt_priority = declare_int(
+            self, "reader_rt_priority", 0,
+            "SCHED_FIFO priority of the serial reader thread, 1..99; 0 = normal scheduling",
+            minimum=0, maximum=99,
+        )  # fmt: skip
         self.frame_id = self.declare_parameter("frame_id", "force_plate").value
         usb_latency_s = declare_float(
             self,
@@ -157,6 +163,7 @@ class ForceBridgeNode(Node):
             clock=self._now,
             retry_period_s=retry_period_s,
             name=self.port,
+            rt_priority=reader_rt_priority,
         )
         self.get_logger().info(
             f"force bridge on {self.port} at {self.baud} baud:"
@@ -229,6 +236,9 @@ class ForceBridgeNode(Node):
             self._latest = (float(rows[-1, STAMP]), float(rows[-1, VALUE]))
 
     def _on_link_state(self, state: LinkState, message: str) -> None:
+        if self.link.priority_warning:
+            self.get_logger().warning(self.link.priority_warning)
+            self.link.priority_warning = ""
         retry = f"retrying every {self.link.retry_period_s:g} s"
         if state is LinkState.OPEN:
             if self._lost_at is not None:

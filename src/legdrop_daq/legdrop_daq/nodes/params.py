@@ -14,6 +14,8 @@ from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 
+from legdrop_daq.nodes.priority import NICE_MAX, NICE_MIN, set_process_nice
+
 
 def declare_float(
     node: Any,
@@ -47,7 +49,13 @@ def check_float(
 
 
 def declare_int(
-    node: Any, name: str, default: int, description: str = "", *, minimum: int | None = None
+    node: Any,
+    name: str,
+    default: int,
+    description: str = "",
+    *,
+    minimum: int | None = None,
+    maximum: int | None = None,
 ) -> int:
     """Declare an integer parameter and return its value."""
     value = node.declare_parameter(
@@ -55,4 +63,23 @@ def declare_int(
     ).value
     if minimum is not None and value < minimum:
         raise ValueError(f"parameter {name} must be >= {minimum}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"parameter {name} must be <= {maximum}, got {value!r}")
     return int(value)
+
+
+def declare_nice(node: Any) -> int:
+    """Declare parameter ``nice`` and give the node's process that niceness
+    (every thread; see :mod:`legdrop_daq.nodes.priority`). 0 leaves it as
+    started. Warns once when a negative value is not permitted."""
+    nice = declare_int(
+        node, "nice", 0,
+        "niceness of the node's process (all its threads), -20..19; below 0 gives it a"
+        " larger share of a busy machine and needs permission; 0 = as started",
+        minimum=NICE_MIN, maximum=NICE_MAX,
+    )  # fmt: skip
+    if nice:
+        warning = set_process_nice(nice)
+        if warning:
+            node.get_logger().warning(warning)
+    return nice
