@@ -99,7 +99,6 @@ def run_campaign(mode: str, args: argparse.Namespace, work: Path) -> bool:
     bench_dir = work / f"bench_{mode}"
     bench_dir.mkdir()
     with EmulatedBench(config, workdir=bench_dir) as bench:
-        late = bench.wait_ready(config.lead_s + 60.0)
         while time.time() < bench.end_time + 1.5:
             if bench.failed():
                 print(f"  {bench.failed()} exited: see {bench_dir}")
@@ -131,11 +130,10 @@ def run_campaign(mode: str, args: argparse.Namespace, work: Path) -> bool:
     e_missing, e_gaps = gaps(indices["encoder"])
     bridge_lost = diagnostic(diagnostics, ": force", "lost")
     encoder_lost = diagnostic(diagnostics, ": AS5311", "lost_total")
-    up = "before the start" if late is None else f"{late:.1f} s after the start"
     print(
         f"{mode:5s} {args.setup}, {args.trials} trials, load average"
         f" {min(loads):.1f} to {max(loads):.1f} (stress: {args.stress or 'none'}),"
-        f" nice {args.nice}; nodes up {up}"
+        f" nice {args.nice}"
     )
     print(
         f"  force:   {len(indices['force'])} samples in the bag; stand-in: {listened} taken"

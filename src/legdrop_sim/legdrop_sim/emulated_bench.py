@@ -73,7 +73,8 @@ class EmulatedBenchConfig:
     calibration: ForceCalibration = EMULATED_CALIBRATION
     #: rate at which the true hip height is written for the emulated chip
     trajectory_rate_hz: float = 50_000.0
-    #: time between starting the nodes and the campaign's t = 0
+    #: time between starting the nodes and the campaign's t = 0; :meth:`EmulatedBench.start`
+    #: waits until the nodes run and refuses to go on if that took longer
     lead_s: float = 6.0
     #: SCHED_FIFO priority of the encoder's sampler (0 = normal scheduling).
     #: As on the bench (config/bench.yaml, the Pi recipe): sharing two cores
@@ -97,8 +98,9 @@ class EmulatedBenchConfig:
     reader_rt_priority: int = 40
     #: niceness of the node processes (given with ``nice -n`` from their start): a
     #: larger share of a busy machine, as config/bench.yaml's ``nice`` gives the
-    #: bench's nodes; 0 = as this process. Where it is not permitted they run as is.
-    node_nice: int = -10
+    #: bench's nodes (give the recorder and the analysis the same); 0 = as this
+    #: process. Where it is not permitted they run as is.
+    node_nice: int = 0
     #: extra ROS arguments for every node (e.g. a namespace remap)
     ros_args: tuple[str, ...] = ()
 
@@ -219,6 +221,18 @@ class EmulatedBench:
             f"adc_reference_v:={cal.adc_reference_v!r}",
             f"reader_rt_priority:={cfg.reader_rt_priority}",
         )  # fmt: skip
+        try:
+            late = self.wait_ready(cfg.lead_s + 60.0)
+        except RuntimeError:
+            self.stop()
+            raise
+        if late is not None:
+            self.stop()
+            raise RuntimeError(
+                f"the nodes were up {late:.1f} s after the campaign's start (lead_s ="
+                f" {cfg.lead_s:g} s): its start would be missing; give a longer lead_s"
+                " on a machine this busy"
+            )
         return self
 
     def ready(self) -> bool:
@@ -328,13 +342,18 @@ def main(argv: list[str] | None = None) -> int:
         help="niceness of the node processes; 0 = as this command",
     )  # fmt: skip
     parser.add_argument(
+        "--lead", type=float_range(0.0, 600.0), default=defaults.lead_s, metavar="S",
+        help="seconds from starting the nodes to the campaign's start (they must be up by then)",
+    )  # fmt: skip
+    parser.add_argument(
         "--truth", metavar="FILE", help="write the drops' truth (host-clock times) as JSON"
     )
     args = parser.parse_args(argv)
     config = EmulatedBenchConfig(
         setup=args.setup, mode=args.mode, trials=args.trials, height_m=args.height,
         mass_kg=args.mass, seed=args.seed, crystal_ppm=args.crystal_ppm,
-        encoder_rt_priority=args.rt_priority, node_nice=args.nice, ros_args=tuple(ros_args),
+        encoder_rt_priority=args.rt_priority, node_nice=args.nice, lead_s=args.lead,
+        ros_args=tuple(ros_args),
     )  # fmt: skip
     try:
         bench = EmulatedBench(config)
@@ -347,13 +366,6 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     try:
         with bench:
-            late = bench.wait_ready(config.lead_s + 60.0)
-            if late is not None:
-                print(
-                    f"legdrop-emulated-bench: the nodes started {late:.1f} s after the campaign's"
-                    " start (a busy machine): its first seconds are not in the streams",
-                    file=sys.stderr, flush=True,
-                )  # fmt: skip
             if args.truth:
                 Path(args.truth).write_text(
                     json.dumps([d.to_dict() for d in bench.truth], indent=1) + "\n"

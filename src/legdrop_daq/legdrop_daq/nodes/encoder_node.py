@@ -74,6 +74,9 @@ from legdrop_daq.nodes.params import check_float, declare_float, declare_int, de
 #: Time one drain may spend publishing a backlog (after a stall) before it
 #: lets the other callbacks run; the rest goes out at the next drain.
 _DRAIN_BUDGET_S = 0.05
+#: A backlog goes out at most this many times faster than real time, so that
+#: subscribers (DDS keeps 1000 batches for each) take it as it comes.
+_CATCH_UP_FACTOR = 4.0
 
 _LEVEL = {
     as5311.MagnetState.OK: DiagnosticStatus.OK,
@@ -171,6 +174,8 @@ class EncoderNode(Node):
             magnitude_period_s=magnitude_period_s, rt_priority=rt_priority, cpu=cpu,
         )  # fmt: skip
         self._batch_size = max(1, round(self.rate_hz * batch_period_s))
+        self._batch_period_s = batch_period_s
+        self._last_publish = time.monotonic()
         self.sampler = Sampler(config)
         info = self.sampler.info
         for warning in info.warnings:
@@ -268,15 +273,22 @@ class EncoderNode(Node):
         """Publish drained slots in batches of the usual size; True when none are left.
 
         After a stall (or while waiting for subscribers) the ring holds more
-        than one batch period. Batches go out until the backlog is empty or
-        ``budget_s`` has been spent, so a node that was held up catches up as
-        fast as it can (a fixed number of batches per drain would fall
-        further behind whenever the drains themselves come late).
+        than one batch period. Batches go out until the backlog is empty, or
+        ``_CATCH_UP_FACTOR`` times the batches due since the last drain are
+        out, or ``budget_s`` has been spent: a node that was held up catches
+        up at a few times real time whenever its drains come (a fixed number
+        per drain would fall further behind when the drains come late), and
+        no faster, so that its subscribers are not flooded.
         """
         if len(slots):
             self._backlog = np.concatenate((self._backlog, slots)) if len(self._backlog) else slots
         start = time.monotonic()
-        while time.monotonic() - start < budget_s:
+        # batches due since the last drain, and as many again per catch-up factor
+        due = (start - self._last_publish) / self._batch_period_s
+        allowed = max(3, int(_CATCH_UP_FACTOR * due))
+        self._last_publish = start
+        while allowed > 0 and time.monotonic() - start < budget_s:
+            allowed -= 1
             if not len(self._backlog):
                 return True
             chunk, self._backlog = (
