@@ -356,10 +356,13 @@ def _analyze_one(
                 " the drops before that are reported"
             )
         if salvaged is not None:
-            damage = getattr(reader, "damage", None) or "no damage found in the data read"
+            damage = getattr(reader, "damage", None) or (
+                "its writer did not close it (killed, or the power went)"
+            )
             report.errors.append(
                 f"{salvaged}; read as a damaged bag: {damage}; the {count} messages before"
-                " that are analysed"
+                " that are analysed; what its recorder received after its last write to the"
+                " file is not in it (legdrop-record writes at least every 0.25 s)"
             )
         if progress is not None:
             progress(name, 1.0, 1e-9 * span_ns)

@@ -5,15 +5,17 @@
                  [--ros-args ...]
 
 For a pip-only install without ``ros2 bag``. Reads a rosbag2 bag (mcap or
-sqlite3) with rosbags and publishes every message, as the serialised bytes
-stored in the bag, at its recorded time scaled by 1/R, with the contract's
-QoS on legdrop topics. ``--clock`` also publishes /clock with the bag's time,
-for nodes with use_sim_time (the sample stamps inside the batches are on the
-recording's clock, so an analysis node with use_sim_time sees consistent
-times). ``--loop`` starts again at the end: consumers see time jump back.
-``--delay`` waits before the first message so that subscribers are matched;
-``--wait-for-subscribers N`` waits instead until N subscribers listen to
-every batch topic of the bag (then the delay counts from there).
+sqlite3) with rosbags (a bag that was never closed, its recorder killed, or
+damaged, as far as its files go, saying what is missing) and publishes every
+message, as the serialised bytes stored in the bag, at its recorded time
+scaled by 1/R, with the contract's QoS on legdrop topics. ``--clock`` also
+publishes /clock with the bag's time, for nodes with use_sim_time (the
+sample stamps inside the batches are on the recording's clock, so an
+analysis node with use_sim_time sees consistent times). ``--loop`` starts
+again at the end: consumers see time jump back. ``--delay`` waits before the
+first message so that subscribers are matched; ``--wait-for-subscribers N``
+waits instead until N subscribers listen to every batch topic of the bag
+(then the delay counts from there).
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ from rosgraph_msgs.msg import Clock
 
 from legdrop_daq.bag.files import BagError
 from legdrop_daq.bag.record import message_class
+from legdrop_daq.bag.salvage import SalvagedBag, SalvageError
+from legdrop_daq.cli import ArgumentParser, float_range, int_range
 from legdrop_daq.contract import ENCODER, FORCE, ContractError, rclpy_qos, topic_spec
 from legdrop_daq.nodes.main import run_node
 
@@ -42,8 +46,10 @@ _TICK_S = 0.001
 _CLOCK_PERIOD_S = 0.01
 
 
-def open_bag(path: str) -> AnyReader:
-    """An opened rosbags reader of ``path``, or BagError with a reason."""
+def open_bag(path: str) -> AnyReader | SalvagedBag:
+    """An opened reader of ``path``: rosbags' for a bag that was closed, else
+    a :class:`SalvagedBag` that reads as far as the files go; BagError with a
+    reason when neither reads it."""
     folder = Path(path)
     if not folder.exists():
         raise BagError(f"{folder} does not exist")
@@ -51,7 +57,14 @@ def open_bag(path: str) -> AnyReader:
         reader = AnyReader([folder])
         reader.open()
     except (AnyReaderError, OSError, ValueError, KeyError) as exc:
-        raise BagError(f"{folder} is not a readable rosbag2 bag: {exc}") from None
+        try:
+            salvaged = SalvagedBag(folder)
+        except (SalvageError, OSError) as exc2:
+            del exc2
+            raise BagError(f"{folder} is not a readable rosbag2 bag: {exc}") from None
+        if not salvaged.message_count:
+            raise BagError(f"{folder} is not a readable rosbag2 bag: {exc}") from None
+        return salvaged
     return reader
 
 
@@ -63,6 +76,8 @@ class PlayerNode(Node):
         if not rate > 0:
             raise ValueError(f"--rate must be > 0, got {rate}")
         self.reader = open_bag(bag)
+        if isinstance(self.reader, SalvagedBag):
+            self.get_logger().warning(self.reader.report())
         self.connections = [
             c for c in self.reader.connections if topics is None or c.topic in topics
         ]
@@ -151,26 +166,36 @@ class PlayerNode(Node):
     def finish(self) -> int:
         self.reader.close()
         print(f"legdrop-play: published {self.published} messages", flush=True)
+        if isinstance(self.reader, SalvagedBag):
+            print(f"legdrop-play: {self.reader.report()}", flush=True)
         return 0
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="legdrop-play", description="Publish a bag's messages with their original timing."
     )
-    parser.add_argument("bag", help="rosbag2 bag folder (mcap or sqlite3)")
-    parser.add_argument("--rate", type=float, default=1.0, help="speed factor (default 1)")
-    parser.add_argument("--clock", action="store_true", help="publish /clock with bag time")
+    parser.add_argument(
+        "bag",
+        help="rosbag2 bag folder (mcap or sqlite3; one never closed is read as far as it goes)",
+    )
+    parser.add_argument(
+        "--rate", type=float_range(0.0, 1000.0, low_open=True), default=1.0, metavar="R",
+        help="speed factor: 2 plays twice as fast",
+    )  # fmt: skip
+    parser.add_argument("--clock", action="store_true", help="publish /clock with the bag's time")
     parser.add_argument("--loop", action="store_true", help="start again at the end")
     parser.add_argument(
-        "--delay", type=float, default=1.0, metavar="S",
-        help="seconds to wait before the first message (default 1)",
+        "--delay", type=float_range(0.0, 3600.0), default=1.0, metavar="S",
+        help="seconds to wait before the first message (so that subscribers are matched)",
     )  # fmt: skip
     parser.add_argument(
-        "--wait-for-subscribers", type=int, default=0, metavar="N",
-        help="start once N subscribers listen to every batch topic of the bag",
+        "--wait-for-subscribers", type=int_range(0, 1000), default=0, metavar="N",
+        help="start once N subscribers listen to every batch topic of the bag; 0 = do not wait",
     )  # fmt: skip
-    parser.add_argument("--topics", nargs="+", metavar="TOPIC", help="only these topics")
+    parser.add_argument(
+        "--topics", nargs="+", metavar="TOPIC", help="only these topics (default: all in the bag)"
+    )
     return parser.parse_args(remove_ros_args(argv)[1:])
 
 
