@@ -40,12 +40,11 @@ import threading
 import time
 from typing import Any
 
+import numpy as np
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 from rosbags.highlevel import AnyReader
-from std_msgs.msg import Float64MultiArray
 
 from legdrop_daq.bag.files import STORAGES, BagError, BagFullError, BagWriter
 from legdrop_daq.cli import ArgumentParser, int_range, non_negative
@@ -84,12 +83,17 @@ class BatchIndexCheck:
     def update(self, data: bytes) -> str | None:
         """Account for one serialised batch; a warning text for a new gap, or None."""
         try:
-            table = self.stream.from_msg(deserialize_message(data, Float64MultiArray))
+            table = self.stream.from_cdr(data, check_values=False)  # (the analysis checks)
         except BatchError as exc:
             self.malformed += 1
             return f"malformed batch recorded as it came: {exc}"
         if not len(table):
             return None
+        if not np.isfinite(table[:, 0]).all():
+            self.malformed += 1
+            return (
+                f"malformed batch recorded as it came: {self.stream.topic}: an index is not finite"
+            )
         self.samples += len(table)
         first = int(table[0, 0])
         warning = None
@@ -152,6 +156,9 @@ class RecorderNode(Node):
         self._deadline = time.monotonic() + duration_s if duration_s > 0 else math.inf
         self.create_timer(_STOP_CHECK_S, self._check_stop)
         self.create_timer(_STATUS_PERIOD_S, self._status)
+        # The DDS callbacks wait for the interpreter lock while the writer holds
+        # it: hand it over every millisecond rather than every five.
+        sys.setswitchinterval(0.001)
         self._writer = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
         self._writer.start()
         if handle_signals and threading.current_thread() is threading.main_thread():

@@ -16,7 +16,9 @@ from __future__ import annotations
 import array
 import enum
 import functools
+import struct
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -121,7 +123,20 @@ class TableLayout:
             data=np.ascontiguousarray(arr).reshape(-1).copy(),
         )
 
-    def from_msg(self, msg: Any) -> np.ndarray:
+    def from_cdr(
+        self, data: bytes | bytearray | memoryview, *, check_values: bool = True
+    ) -> np.ndarray:
+        """:meth:`from_msg` of a serialised (CDR) ``Float64MultiArray``, as it
+        comes off the wire or out of a bag, without deserialising it into a
+        message first. ``check_values=False`` checks the layout only (a
+        recorder that only counts the index column)."""
+        try:
+            msg = _parse_float64_multiarray(memoryview(data).cast("B"))
+        except (struct.error, ValueError, UnicodeDecodeError) as exc:
+            raise BatchError(f"{self.where}: not a serialised Float64MultiArray ({exc})") from None
+        return self.from_msg(msg, check_values=check_values)
+
+    def from_msg(self, msg: Any, *, check_values: bool = True) -> np.ndarray:
         """The ``(M, C)`` table of a ``Float64MultiArray``, checked.
 
         Works for rclpy messages and rosbags messages alike. Raises
@@ -175,7 +190,8 @@ class TableLayout:
                 f" {n} x {width} = {width * n}"
             )
         table = values.reshape(n, width)
-        self._check_values(table)
+        if check_values:
+            self._check_values(table)
         return table
 
     def _dims(self, n: int) -> list[tuple[str, int, int]]:
@@ -299,3 +315,38 @@ FORCE = BatchStream(
 
 #: legdrop/work_loop: M x 2, filtered compression and force from TD to LO.
 WORK_LOOP = TableLayout(name=WORK_LOOP_TOPIC, columns=("compression_m", "force_n"))
+
+
+def _parse_float64_multiarray(data: memoryview) -> Any:
+    """The fields of a CDR-serialised std_msgs/msg/Float64MultiArray (XCDR1,
+    either byte order), as an object with the message's attribute names."""
+    if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
+        raise ValueError("no CDR encapsulation header")
+    order = "<" if data[1] == 1 else ">"
+    u32 = struct.Struct(order + "I")
+    pos = 4
+
+    def aligned(at: int, n: int) -> int:  # CDR aligns from the end of the header
+        return at + (-(at - 4)) % n
+
+    (ndim,) = u32.unpack_from(data, pos)
+    pos += 4
+    if ndim > 64:
+        raise ValueError(f"{ndim} layout dimensions")
+    dims = []
+    for _ in range(ndim):
+        (n,) = u32.unpack_from(data, pos)
+        pos += 4
+        if n < 1 or pos + n > len(data):
+            raise ValueError("a dimension label runs past the message")
+        label = bytes(data[pos : pos + n - 1]).decode("utf-8")
+        pos = aligned(pos + n, 4)
+        size, stride = struct.unpack_from(order + "II", data, pos)
+        pos += 8
+        dims.append(SimpleNamespace(label=label, size=size, stride=stride))
+    data_offset, count = struct.unpack_from(order + "II", data, pos)
+    pos = aligned(pos + 8, 8)
+    if pos + 8 * count > len(data):
+        raise ValueError(f"{count} values run past the message")
+    values = np.frombuffer(data, dtype=order + "f8", count=count, offset=pos)
+    return SimpleNamespace(layout=SimpleNamespace(dim=dims, data_offset=data_offset), data=values)
