@@ -91,6 +91,13 @@ def run_campaign(mode: str, args: argparse.Namespace, work: Path) -> bool:
          "--nice", str(args.nice)],
         stdout=log, stderr=subprocess.STDOUT,
     )  # fmt: skip
+    # the recorder first (a loaded machine takes many seconds to start it)
+    deadline = time.monotonic() + 180.0
+    while b"recording" not in (work / f"record_{mode}.log").read_bytes():
+        if recorder.poll() is not None or time.monotonic() > deadline:
+            print(f"  legdrop-record did not start: see {work / f'record_{mode}.log'}")
+            return False
+        time.sleep(0.1)
     config = EmulatedBenchConfig(
         setup=args.setup, mode=mode, trials=args.trials, seed=args.seed, node_nice=args.nice,
         lead_s=args.lead,
