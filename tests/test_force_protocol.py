@@ -304,18 +304,17 @@ def damage_stream(rng: np.random.Generator, n: int) -> tuple[bytes, list[Frame],
 
 def refused(data: bytes, frame: Frame, at: int) -> bool:
     """The parser's rule 5 (module docs) for an intact frame at ``at``: with
-    no sync word right after it, a status frame is refused, and so is a
-    sample frame whose bytes 2..8 with the 2 or 3 bytes before the next sync
-    word (up to 32 bytes on) make another valid frame."""
+    no sync word right after it, a frame is refused whose bytes 2..8 with the
+    2 or 3 bytes before the next sync word (up to 32 bytes on) make another
+    valid frame (for a sample frame: its value in range)."""
     end = at + FRAME_SIZE
     if end + 2 > len(data) or data[end : end + 2] == SYNC:
         return False
-    if frame.frame_type == TYPE_STATUS:
-        return True
+    limit = ADC_MAX_COUNT if frame.frame_type == TYPE_SAMPLE else 0xFFFF
     q = data.find(SYNC, end + 1, end + 34)
     for j in (9, 10):
         other = data[at + 2 : at + j] + data[q - (FRAME_SIZE - j) : q]
-        valid = q >= 0 and crc8_bitwise(other) == 0 and other[7] | other[8] << 8 <= ADC_MAX_COUNT
+        valid = q >= 0 and crc8_bitwise(other) == 0 and other[7] | other[8] << 8 <= limit
         if valid and other != data[at + 2 : end]:
             return True
     return False

@@ -42,16 +42,16 @@ delivered only if all of these hold:
    sample (seq + n with t_us + n * 1000 us within 100 us, n up to 30000
    samples); a status frame must repeat a seq at or after the last sample's
    and be sent at or after its time;
-5. if no sync word follows it directly (damage or garbage comes next): a
-   status frame is refused (it is only diagnostics); a sample frame is
-   refused if its bytes 2..8 with the 2 or 3 bytes just before the next
+5. if no sync word follows it directly (damage or garbage comes next): it
+   is refused if its bytes 2..8 with the 2 or 3 bytes just before the next
    sync word make another valid frame (the signature of bytes inserted into
    its value: its own last bytes were pushed along).
 
-A sample frame that passes 1 to 3 but does not continue the stream (the
-first frames, a device that restarted, damage longer than 30 s) is held as
-a candidate and delivered once a later frame continues it: the stream locks
-on two frames that agree with each other.
+A frame that passes 1 to 3 but does not continue the stream (the first
+frames, a device that restarted, damage longer than 30 s) is held as a
+candidate; two sample frames that agree with each other lock the stream,
+and the held sample is delivered with the status frames held beside it that
+fit it (a status frame names the sample sent last).
 
 What remains undetectable: damage confined to a sample's value and CRC
 bytes that CRC-8 misses (four or more flipped bits in the same frame, 1 in
@@ -60,12 +60,14 @@ more than 32 bytes inserted into the value field that happen to give a
 valid CRC (1 in 256) and an in-range value (about 1 in 64). Everything that
 moves frame boundaries or touches seq and t_us is caught by 3 and 4.
 
-Refused although the frame's bytes may be whole (they cannot be told from
-damage): a frame whose CRC byte is 0xA5 and whose next byte is 0x5A (the
-next frame lost its first byte, or this one lost its CRC byte where the
-next one's 0xA5 follows: byte for byte a frame that lost a value byte); a
-status frame not followed by a sync word; a sample frame that rule 5
-refuses (about 1 in 10 000 of the intact frames that garbage follows).
+Refused although the frame's bytes may be whole, because the same bytes
+are those of a damaged stream and no parser can tell which was sent: a
+frame whose CRC byte is 0xA5 where the next frame lost its first byte (byte
+for byte a frame that lost a value byte, its CRC by chance right, before an
+intact one), and a frame that rule 5 refuses (about 1 in 10 000 of the
+intact frames that garbage follows). Refusing them keeps a wrong value out
+of the stream; the sample is counted lost (a gap in seq, flagged on the next
+one) instead; bench/force_parser_damage.py counts them.
 """
 
 from __future__ import annotations
@@ -119,7 +121,7 @@ MAX_LOCK_GAP_SAMPLES = 64
 #: A status frame is sent after the last sample it names; the firmware's
 #: ring buffer bounds how long after.
 STATUS_MAX_LAG_US = (RING_SIZE + 2) * SAMPLE_PERIOD_US
-_CANDIDATES = 4
+_CANDIDATES = 8
 #: How far after a frame the parser looks for a displaced tail (rule 5).
 _MAX_INSERTED = 32
 
@@ -432,24 +434,23 @@ class FrameParser:
         return False
 
     def _unconfirmed(self, p: int, frame_type: int, final: bool) -> bool | None:
-        """A frame at p not followed by a sync word: refuse it (True) if it
-        is a status frame, or a sample frame whose first bytes with those
-        just before the next sync word make another valid frame (bytes were
-        inserted into it). None: not known until more bytes come."""
+        """A frame at p not followed by a sync word: refuse it (True) if its
+        first bytes with those just before the next sync word make another
+        valid frame (bytes were inserted into its value). None: not known
+        until more bytes come."""
         buf = self._buf
         n = len(buf)
         end = p + FRAME_SIZE
         if end + 2 > n:
             return None if not final else False
-        if frame_type == TYPE_STATUS:
-            return True
         q = buf.find(SYNC, end + 1, end + _MAX_INSERTED + 2)
         if q < 0:
             return None if not final and n < end + _MAX_INSERTED + 2 else False
         own = bytes(buf[p + 2 : end])
+        limit = ADC_MAX_COUNT if frame_type == TYPE_SAMPLE else 0xFFFF
         for j in (9, 10):  # the insertion began at the value's first or second byte
             other = bytes(buf[p + 2 : p + j]) + bytes(buf[q - (FRAME_SIZE - j) : q])
-            if other != own and crc8(other) == 0 and other[7] | other[8] << 8 <= ADC_MAX_COUNT:
+            if other != own and crc8(other) == 0 and other[7] | other[8] << 8 <= limit:
                 return True
         return False
 
@@ -468,29 +469,50 @@ class FrameParser:
                 self._drop_candidates()  # all of them older than this frame
                 self._deliver(frame, offset, out)
                 return True
-        if not sample:
-            self.rejected += 1
-            return False
-        for candidate in self._candidates:
-            c = candidate.frame
-            if offset >= candidate.offset + FRAME_SIZE and sample_follows(
-                c.seq, c.t_us, frame.seq, frame.t_us, MAX_LOCK_GAP_SAMPLES
-            ):
-                # The others are older, or lie between it and this frame.
-                self.rejected += len(self._candidates) - 1
-                self._candidates.clear()
-                if anchor is not None:
-                    self.discontinuities += 1
-                # Its bytes were counted as skipped while the scan went on.
-                self.bytes_skipped -= FRAME_SIZE
-                self._deliver(c, candidate.offset, out)
-                self._deliver(frame, offset, out)
-                return True
+        if sample:
+            for candidate in self._candidates:
+                c = candidate.frame
+                if (
+                    c.frame_type == TYPE_SAMPLE
+                    and offset >= candidate.offset + FRAME_SIZE
+                    and sample_follows(c.seq, c.t_us, frame.seq, frame.t_us, MAX_LOCK_GAP_SAMPLES)
+                ):
+                    self._lock(candidate, frame, offset, out)
+                    return True
         if len(self._candidates) == _CANDIDATES:
             self._candidates.popleft()
             self.rejected += 1
         self._candidates.append(_Candidate(frame, offset))
         return False
+
+    def _lock(self, first: _Candidate, frame: Frame, offset: int, out: list[Frame]) -> None:
+        """Two sample frames that agree lock the stream: deliver the held one,
+        the held status frames that fit with it (before it: naming the sample
+        just before it; after it: naming it), and the new one."""
+        c = first.frame
+        before = ((c.seq - 1) & 0xFFFF, (c.t_us - SAMPLE_PERIOD_US) & 0xFFFFFFFF)
+        keep = []
+        for held in self._candidates:
+            h = held.frame
+            if h.frame_type != TYPE_STATUS:
+                continue
+            if held.offset + FRAME_SIZE <= first.offset:
+                fits = status_follows(*before, h.seq, h.t_us, 0)
+            elif first.offset + FRAME_SIZE <= held.offset and held.offset + FRAME_SIZE <= offset:
+                fits = status_follows(c.seq, c.t_us, h.seq, h.t_us, MAX_LOCK_GAP_SAMPLES)
+            else:
+                fits = False
+            if fits and (not keep or held.offset >= keep[-1].offset + FRAME_SIZE):
+                keep.append(held)
+        self.rejected += len(self._candidates) - 1 - len(keep)
+        self._candidates.clear()
+        if self._anchor is not None:
+            self.discontinuities += 1
+        for held in sorted([first, *keep], key=lambda h: h.offset):
+            # Its bytes were counted as skipped while the scan went on.
+            self.bytes_skipped -= FRAME_SIZE
+            self._deliver(held.frame, held.offset, out)
+        self._deliver(frame, offset, out)
 
     def _drop_candidates(self) -> None:
         self.rejected += len(self._candidates)
