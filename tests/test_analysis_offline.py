@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
@@ -259,13 +260,23 @@ def test_truncated_sqlite3_bag_is_one_line(tmp_path, capsys):
     assert str(path) in line and "Traceback" not in err
 
 
-def test_bad_options_exit_2(capsys):
-    assert run(["x", "--preset", "matlab"]) == 2
-    assert "unknown filter preset" in capsys.readouterr().err
-    assert run(["x", "--encoder-span", "0"]) == 2
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["x", "--preset", "matlab"], "--preset: invalid choice: 'matlab'"),
+        (["x", "--encoder-span", "0"], "--encoder-span: 0 is not >= 1"),
+        (["x", "--force-alignment", "off"], "--force-alignment: invalid choice: 'off'"),
+        (["x", "--mode", ""], "--mode: invalid choice: ''"),
+        (["x", "--mass-kg", "nan"], "--mass-kg: 'nan' is not a finite number"),
+        ([], "the following arguments are required: BAG"),
+    ],
+)
+def test_bad_options_exit_2_in_one_line(capsys, args, says):
     with pytest.raises(SystemExit) as exc:
-        run([])
+        run(args)
     assert exc.value.code == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert says in line
 
 
 def test_damper_setups_get_a_damper_fit_and_a_force_speed_plot(tmp_path):
@@ -283,3 +294,22 @@ def test_damper_setups_get_a_damper_fit_and_a_force_speed_plot(tmp_path):
         assert d["damper_rate_nspm"] > 0 and 0 <= d["damper_time_to_peak_s"] < 0.05
         assert d["damper_e_dissipated_j"] == d["e_effective_j"]
     assert (tmp_path / "png" / "damper_only_damper.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_csv_of_a_spring_bag_and_a_damper_bag_has_every_column(drops_bag, tmp_path):
+    # the damper drops' rows have columns the spring drops' rows lack
+    seq = drop_sequence(Leg(k=4000.0, d=60.0, m=0.3), drops=1, bounces=0, height=0.05)
+    encoder, force = sample(seq, Sensors())
+    cond = Condition(setup="damper_only", drop="free", mass_kg=0.3, height_m=0.05)
+    damper = write_bag(tmp_path / "damper", encoder, force, condition=cond)
+    spring, _ = drops_bag
+    out = tmp_path / "csv"
+    done = analyze(str(spring), str(damper), "--damper-setup", "damper_only", "--csv", str(out))
+    assert done.returncode == 0, done.stderr
+    with open(out / "drops.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["bag"] for r in rows} == {str(spring), str(damper)}
+    damper_rows = [r for r in rows if r["bag"] == str(damper) and r["bounce"] == "0"]
+    assert float(damper_rows[0]["damper_rate_nspm"]) > 0
+    assert all(r["damper_rate_nspm"] == "" for r in rows if r["bag"] == str(spring))
+    assert not list(out.glob(".*.tmp"))

@@ -92,15 +92,12 @@ def test_table_json_rows():
 @pytest.mark.parametrize(
     ("args", "says"),
     [
-        (["drop", "--height", "-0.1"], "height must be a finite number >= 0"),
-        (
-            ["drop", "--height", "0.1", "--viscous", "-3"],
-            "viscous_nspm must be a finite number >= 0",
-        ),
+        (["drop", "--height", "-0.1"], "--height: -0.1 is not >= 0"),
+        (["drop", "--height", "0.1", "--viscous", "-3"], "--viscous: -3 is not >= 0"),
         (["drop"], "--height"),
         (["drop", "--height", "tall"], "'tall' is not a number"),
         (["calibrate", "--target-j", "0.7", "--damper", "viscous"], "no damper dissipates"),
-        (["calibrate", "--target-j", "0", "--damper", "coulomb"], "must be > 0"),
+        (["calibrate", "--target-j", "0", "--damper", "coulomb"], "--target-j: 0 is not > 0"),
         (["calibrate", "--target-j", "0.1", "--damper", "none"], "invalid choice"),
         (["calibrate", "--target-j", "0.1"], "--damper"),
         (["bag", "/tmp/x", "--setup", "nope", "--mode", "free", "--trials", "1"], "unknown setup"),

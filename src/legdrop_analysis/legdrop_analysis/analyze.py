@@ -30,47 +30,69 @@ from typing import Any, TextIO
 
 from legdrop_analysis.alignment import ALIGNMENT_MODES
 from legdrop_analysis.composition import SPRING_ONLY, SetupComposition, compose
-from legdrop_analysis.filters import DEFAULT, FilterError, preset
+from legdrop_analysis.filters import DEFAULT, PRESETS, FilterError, preset
 from legdrop_analysis.offline import Report, analyze_bags
 from legdrop_analysis.segmentation import AnalysisSettings, SettingsError
+from legdrop_daq.cli import ArgumentParser, float_range, int_range
+from legdrop_daq.contract import DROP_MODES
 
 PROG = "legdrop-analyze"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    defaults = AnalysisSettings()
+    spans = ", ".join(f"{name} ({p.encoder}/{p.force})" for name, p in sorted(PRESETS.items()))
+    p = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 bag folders or files")
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
-    p.add_argument("--csv", type=Path, metavar="DIR", help="write drops.csv, composition.csv")
+    p.add_argument(
+        "--csv", type=Path, metavar="DIR", help="write drops.csv and composition.csv there"
+    )
     p.add_argument("--plots", type=Path, metavar="DIR", help="write PNG figures there")
     p.add_argument(
-        "--preset", default="default", help="filter spans: default (9/3) or study (35/200)"
-    )
-    p.add_argument("--encoder-span", type=int, help="encoder moving-average span, samples")
-    p.add_argument("--force-span", type=int, help="force moving-average span, samples")
-    p.add_argument("--mass-kg", type=float, help="body mass when the bag has no condition")
+        "--preset", default="default", choices=sorted(PRESETS),
+        help=f"filter spans, encoder/force samples: {spans}",
+    )  # fmt: skip
     p.add_argument(
-        "--contact-threshold-n", type=float, help="contact threshold, N (default automatic)"
+        "--encoder-span", type=int_range(1, 100_001), metavar="N",
+        help="encoder moving-average span, samples (default: the preset's)",
+    )  # fmt: skip
+    p.add_argument(
+        "--force-span", type=int_range(1, 100_001), metavar="N",
+        help="force moving-average span, samples (default: the preset's)",
+    )  # fmt: skip
+    p.add_argument(
+        "--mass-kg", type=float_range(0.0, 100.0, low_open=True), metavar="KG",
+        help=f"body mass when the bag has no condition (default: {defaults.mass_kg:g})",
+    )  # fmt: skip
+    p.add_argument(
+        "--contact-threshold-n", type=float_range(0.0, 1e4), metavar="N",
+        help="contact threshold, N; 0 = automatic (default: automatic)",
+    )  # fmt: skip
+    p.add_argument(
+        "--encoder-internal-rate-hz", type=float_range(0.0, 1e6), metavar="HZ",
+        help="the AS5311's internal sampling rate; 0 = reads are instantaneous"
+        f" (default: {defaults.encoder_internal_rate_hz:g})",
+    )  # fmt: skip
+    p.add_argument(
+        "--force-alignment", choices=ALIGNMENT_MODES, default="none",
+        help="force stamps against position: none, fixed (by --force-lag-s) or fit (found"
+        " from the drops; docs/analysis.md)",
+    )  # fmt: skip
+    p.add_argument(
+        "--force-lag-s", type=float_range(-1.0, 1.0), default=0.0, metavar="S",
+        help="lag of the force stamps, s, for --force-alignment fixed",
+    )  # fmt: skip
+    p.add_argument(
+        "--setup", default="", help="setup label for every drop (default: the condition's)"
     )
     p.add_argument(
-        "--encoder-internal-rate-hz",
-        type=float,
-        help="AS5311 internal sampling rate (default 10400; 0 = reads are instantaneous)",
+        "--orifice", default="", help="orifice for every drop (default: the condition's)"
     )
     p.add_argument(
-        "--force-alignment",
-        choices=ALIGNMENT_MODES,
-        default="none",
-        help="force stamps against position: off, fixed (--force-lag-s) or fit (README)",
-    )
-    p.add_argument(
-        "--force-lag-s", type=float, default=0.0, help="lag of the force stamps, s (default 0)"
-    )
-    p.add_argument("--setup", default="", help="setup label for every drop (default: condition)")
-    p.add_argument("--orifice", default="", help="orifice for every drop (default: condition)")
-    p.add_argument(
-        "--mode", default="", choices=["", "free", "slow"], help="default: touch-down speed"
-    )
+        "--mode", default="", choices=DROP_MODES,
+        help="free or slow for every drop (default: from the touch-down speed)",
+    )  # fmt: skip
     p.add_argument(
         "--spring-only-setup", default=SPRING_ONLY, help="setup whose drops give E_impact"
     )
@@ -79,11 +101,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="SETUP",
-        help="setup of isolated damper drops (force against speed); repeatable",
+        help="setup of isolated damper drops (force against speed); repeatable (default: none)",
     )
     bar = p.add_mutually_exclusive_group()
-    bar.add_argument("--progress", action="store_true", default=None, help="progress bar")
-    bar.add_argument("--no-progress", dest="progress", action="store_false")
+    bar.add_argument(
+        "--progress", action="store_true", default=None,
+        help="a progress bar on stderr (default: when stderr is a terminal)",
+    )  # fmt: skip
+    bar.add_argument("--no-progress", dest="progress", action="store_false", help="no bar")
     return p
 
 
@@ -209,19 +234,28 @@ def composition_table(rows: list[SetupComposition]) -> str:
 
 
 def write_csv(folder: Path, drops: list[dict[str, Any]], composition: list[dict[str, Any]]) -> None:
+    """drops.csv and composition.csv in ``folder``: the columns are every key
+    any row has (in the order they first come); each file is written whole
+    or not at all (a temporary file renamed)."""
     folder.mkdir(parents=True, exist_ok=True)
     for name, rows in (("drops.csv", drops), ("composition.csv", composition)):
-        with open(folder / name, "w", newline="") as handle:
-            if not rows:
-                handle.write("")
-                continue
-            keys = list(rows[0])
-            writer = csv.DictWriter(handle, fieldnames=keys)
-            writer.writeheader()
-            for row in rows:
-                writer.writerow(
-                    {k: ("; ".join(v) if isinstance(v, list) else v) for k, v in row.items()}
-                )
+        keys = list(dict.fromkeys(k for row in rows for k in row))
+        tmp = folder / f".{name}.tmp"
+        try:
+            with open(tmp, "w", newline="") as handle:
+                if keys:
+                    writer = csv.DictWriter(handle, fieldnames=keys, restval="")
+                    writer.writeheader()
+                    for row in rows:
+                        writer.writerow(
+                            {
+                                k: ("; ".join(v) if isinstance(v, list) else v)
+                                for k, v in row.items()
+                            }
+                        )
+            tmp.replace(folder / name)
+        finally:
+            tmp.unlink(missing_ok=True)
 
 
 def run(argv: Sequence[str] | None = None) -> int:

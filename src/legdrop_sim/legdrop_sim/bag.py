@@ -14,6 +14,7 @@ published it). The truth of every drop is in the bag's metadata
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -62,8 +63,9 @@ def write_bag(
     path = Path(path)
     ts = typestore()
     hardware_id = campaign.setup.name
+    writer = BagWriter(path, storage)  # (refuses a folder that exists)
     try:
-        with BagWriter(path, storage) as bag:
+        with writer as bag:
             bag.set_custom_data(
                 TRUTH_KEY, json.dumps([d.to_dict() for d in campaign.drops], sort_keys=True)
             )
@@ -77,7 +79,11 @@ def write_bag(
                     write(topic, msg, t0 + frame.t_end_s)
             counts = dict(bag.counts)
     except OSError as exc:
+        shutil.rmtree(path, ignore_errors=True)  # nothing half-written is left behind
         raise BagError(f"cannot write the bag {path}: {exc.strerror}") from None
+    except BaseException:
+        shutil.rmtree(path, ignore_errors=True)
+        raise
     return BagSummary(
         path=path,
         storage=storage,

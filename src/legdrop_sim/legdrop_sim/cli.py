@@ -12,14 +12,16 @@ bag that cannot be written exits with status 1. No tracebacks.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
-import math
 import os
 import sys
 import time
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
+from legdrop_daq.cli import HelpFormatter, float_range, int_range
+from legdrop_daq.contract import DROP_MODES
 from legdrop_sim.calibration import DAMPER_KINDS, REFERENCE_HEIGHT_M, CalibrationError, calibrate
 from legdrop_sim.config import SimConfigError, config_from_parameters, load_parameter_file
 from legdrop_sim.drop import Damper, DropError, simulate_drop
@@ -34,25 +36,21 @@ class UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
     def error(self, message: str) -> NoReturn:
         raise UsageError(message)
 
 
-def _number(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-    return value
-
-
-def _whole(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+#: Heights (m), masses (kg), energies (J): finite, in the bench's range.
+_height = float_range(0.0, 2.0)
+_mass = float_range(0.0, 100.0, low_open=True)
+_coefficient = float_range(0.0, 1e6)
+#: Bag stamps: seconds since the epoch, whose nanoseconds fit rosbag2's
+#: signed 64-bit time (to the year 2262), from 0.
+_epoch_s = float_range(0.0, 9.2e9)
 
 
 def _parser() -> _Parser:
@@ -61,20 +59,27 @@ def _parser() -> _Parser:
     sub.required = True
 
     drop = sub.add_parser("drop", help="one drop of the paper's model")
-    drop.add_argument("--height", type=_number, required=True, help="foot clearance (m)")
-    drop.add_argument("--viscous", type=_number, default=0.0, help="dv (N s/m)")
-    drop.add_argument("--coulomb", type=_number, default=0.0, help="dc (N)")
-    drop.add_argument("--mass", type=_number, help="point mass (kg), default 0.408")
-    drop.add_argument("--json", action="store_true", help="print JSON")
+    drop.add_argument("--height", type=_height, required=True, metavar="M",
+                      help="foot clearance at release, m")  # fmt: skip
+    drop.add_argument("--viscous", type=_coefficient, default=0.0, metavar="DV",
+                      help="viscous damper coefficient dv, N s/m")  # fmt: skip
+    drop.add_argument("--coulomb", type=_coefficient, default=0.0, metavar="DC",
+                      help="Coulomb damper force dc, N")  # fmt: skip
+    drop.add_argument("--mass", type=_mass, metavar="KG",
+                      help="point mass, kg (default: the paper's 0.408)")  # fmt: skip
+    drop.add_argument("--json", action="store_true", help="print the result as JSON")
 
     cal = sub.add_parser("calibrate", help="damper coefficient for a dissipated energy")
-    cal.add_argument("--target-j", type=_number, required=True, help="energy to dissipate (J)")
-    cal.add_argument("--damper", choices=DAMPER_KINDS, required=True)
-    cal.add_argument("--height", type=_number, default=REFERENCE_HEIGHT_M, help="(m), default h0")
-    cal.add_argument("--json", action="store_true")
+    cal.add_argument("--target-j", type=float_range(0.0, 100.0, low_open=True), required=True,
+                     metavar="J", help="energy the drop is to dissipate, J")  # fmt: skip
+    cal.add_argument("--damper", choices=DAMPER_KINDS, required=True,
+                     help="viscous (dv, N s/m) or coulomb (dc, N)")  # fmt: skip
+    cal.add_argument("--height", type=_height, default=REFERENCE_HEIGHT_M, metavar="M",
+                     help="foot clearance at release, m (the paper's h0)")  # fmt: skip
+    cal.add_argument("--json", action="store_true", help="print the result as JSON")
 
     table = sub.add_parser("table", help="the study table: viscous against Coulomb damping")
-    table.add_argument("--json", action="store_true")
+    table.add_argument("--json", action="store_true", help="print the table as JSON")
 
     bag = sub.add_parser("bag", help="write a rosbag2 bag of simulated drops")
     bag.add_argument("out_dir", help="folder of the new bag (must not exist)")
@@ -83,17 +88,24 @@ def _parser() -> _Parser:
         required=True,
         help="named setup, e.g. spring_only; damper_only: the damper alone (free drops)",
     )
-    bag.add_argument("--mode", choices=("free", "slow"), required=True)
-    bag.add_argument("--trials", type=_whole, required=True)
-    bag.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    bag.add_argument("--mode", choices=DROP_MODES, required=True,
+                     help="free: released from --height; slow: lowered by hand")  # fmt: skip
+    bag.add_argument("--trials", type=int_range(1, 10_000), required=True, help="drops")
+    bag.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
+                     help="rosbag2 storage")  # fmt: skip
     bag.add_argument(
-        "--height", type=_number, help="foot clearance (m), free drops; 0.14 (damper_only: 0.05)"
-    )
-    bag.add_argument("--mass", type=_number, help="drop mass (kg); damper_only: 0.3")
-    bag.add_argument("--seed", type=_whole, default=0)
-    bag.add_argument("--params-file", help="take the sim_node section of this parameter file")
-    bag.add_argument("--start", type=_number, help="stamp of the first sample (s), default now")
-    bag.add_argument("--truth", help="also write the drops' truth to this JSON file")
+        "--height", type=_height, metavar="M",
+        help="foot clearance at release, m, free drops (default: 0.14; damper_only: 0.05)",
+    )  # fmt: skip
+    bag.add_argument("--mass", type=_mass, metavar="KG",
+                     help="drop mass, kg (default: 0.408; damper_only: 0.3)")  # fmt: skip
+    bag.add_argument("--seed", type=int_range(0, 2**32 - 1), default=0,
+                     help="seed of the campaign's variation and noise")  # fmt: skip
+    bag.add_argument("--params-file", metavar="FILE",
+                     help="take the sim_node section of this parameter file")  # fmt: skip
+    bag.add_argument("--start", type=_epoch_s, metavar="S",
+                     help="first sample's stamp, s since the epoch (default: now)")  # fmt: skip
+    bag.add_argument("--truth", metavar="FILE", help="also write the drops' truth as JSON")
     return parser
 
 
@@ -192,10 +204,14 @@ def _bag(args: argparse.Namespace) -> int:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 1
     if args.truth:
-        try:
-            with open(args.truth, "w") as f:
+        tmp = f"{args.truth}.tmp"
+        try:  # whole or not at all
+            with open(tmp, "w") as f:
                 json.dump([d.to_dict() for d in campaign.drops], f, indent=1)
+            os.replace(tmp, args.truth)
         except OSError as exc:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
             print(f"{PROG}: cannot write {args.truth}: {exc.strerror}", file=sys.stderr)
             return 1
     total = sum(summary.messages.values())
