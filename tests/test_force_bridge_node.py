@@ -293,5 +293,5 @@ def test_calibration_changes_at_run_time_and_other_parameters_do_not(make_node, 
         node.link.stop()
     assert ok.successful
     assert node.bridge.calibration == ForceCalibration(newtons_per_volt=50.0, zero_n=1.5)
-    assert not refused.successful and "only be set at start" in refused.reason
+    assert not refused.successful and "read-only" in refused.reason
     assert not bad.successful and "newtons_per_volt must not be 0" in bad.reason

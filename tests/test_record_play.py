@@ -109,7 +109,7 @@ def read_bag(path):
 def test_record_keeps_every_sample_and_the_condition(launch, tmp_path):
     out = tmp_path / "recorded"
     recorder = launch("legdrop-record", str(out), "--storage", "sqlite3")
-    launch("condition_node", "--ros-args", "-p", "setup:=spring_only")
+    launch("condition_node", "--ros-args", "-p", "setup:=spring_only", "-p", "height_m:=0.14")
     time.sleep(1.0)  # both subscriptions matched before the pattern starts
     pattern = launch(
         "pattern_node", "--ros-args", "-p", "duration_s:=2.0", "-p", "wait_for_subscribers:=1"
@@ -143,7 +143,7 @@ def test_record_keeps_every_sample_and_the_condition(launch, tmp_path):
 def test_record_closes_the_bag_cleanly_on_sigterm(launch, tmp_path):
     out = tmp_path / "bag"
     recorder = launch("legdrop-record", str(out))
-    launch("condition_node", "--ros-args", "-p", "setup:=diaphragm")
+    launch("condition_node", "--ros-args", "-p", "setup:=diaphragm", "-p", "height_m:=0.14")
     # the recorder's status line (every 5 s) says when the condition is in
     deadline = time.monotonic() + 60.0
     while "legdrop/condition 1" not in recorder.output() and time.monotonic() < deadline:

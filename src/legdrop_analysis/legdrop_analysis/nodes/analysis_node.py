@@ -74,7 +74,7 @@ from legdrop_daq.contract import (
     rclpy_qos,
 )
 from legdrop_daq.node_main import run_node
-from legdrop_daq.params import check_float
+from legdrop_daq.params import check_float, warn_unknown_parameters
 
 _BASE = AnalysisSettings()
 #: parameter -> (default, description, settings field or None)
@@ -183,6 +183,7 @@ class AnalysisNode(Node):
             self.declare_parameter(
                 name, default, ParameterDescriptor(description=description, dynamic_typing=True)
             )
+        warn_unknown_parameters(self)
         try:
             settings = settings_from_parameters(self._values())
         except (SettingsError, FilterError, ValueError) as exc:

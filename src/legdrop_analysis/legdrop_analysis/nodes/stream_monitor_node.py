@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray, String
@@ -49,7 +50,7 @@ from legdrop_daq.contract import (
     rclpy_qos,
 )
 from legdrop_daq.node_main import run_node
-from legdrop_daq.params import declare_float
+from legdrop_daq.params import declare_float, warn_unknown_parameters
 
 _STREAMS = {stream.name: stream for stream in (ENCODER, FORCE)}
 _SHOW_ROWS = 3
@@ -59,10 +60,20 @@ class StreamMonitorNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("stream_monitor_node", **kwargs)
         report_period_s = declare_float(
-            self, "report_period_s", 1.0, "console and /diagnostics period", positive=True
+            self,
+            "report_period_s",
+            1.0,
+            "console and /diagnostics period",
+            positive=True,
+            read_only=True,
         )
         self.duration_s = declare_float(
-            self, "duration_s", 0.0, "stop after this long; 0 = until Ctrl-C", minimum=0.0
+            self,
+            "duration_s",
+            0.0,
+            "stop after this long; 0 = until Ctrl-C",
+            minimum=0.0,
+            read_only=True,
         )
         self.idle_exit_s = declare_float(
             self,
@@ -70,9 +81,12 @@ class StreamMonitorNode(Node):
             0.0,
             "stop once every stream has been silent this long after data came; 0 = never",
             minimum=0.0,
+            read_only=True,
         )
-        expect = self.declare_parameter("expect_streams", ["encoder", "force"]).value
-        self.summary_path = self.declare_parameter("summary_path", "").value
+        ro = ParameterDescriptor(read_only=True)
+        expect = self.declare_parameter("expect_streams", ["encoder", "force"], ro).value
+        self.summary_path = self.declare_parameter("summary_path", "", ro).value
+        warn_unknown_parameters(self)
         unknown = sorted(set(expect) - set(_STREAMS))
         if unknown:
             raise ValueError(

@@ -10,6 +10,8 @@ every bag carries it::
         -p setup:=hydraulic_1214H -p orifice:=2 -p drop:=free \\
         -p height_m:=0.14 -p mass_kg:=0.408
 
+A free drop needs its height: without ``height_m`` the node does not start
+(one line says so), and a change to a free drop without one is refused.
 Between trials change it at run time (``ros2 param set /condition_node
 drop slow``); an invalid change is refused with the reason and the previous
 condition stays in force.
@@ -17,6 +19,7 @@ condition stays in force.
 
 from __future__ import annotations
 
+import math
 import sys
 from typing import Any
 
@@ -32,12 +35,13 @@ from legdrop_daq.contract import (
     rclpy_qos,
 )
 from legdrop_daq.nodes.main import run_node
+from legdrop_daq.nodes.params import warn_unknown_parameters
 
 _PARAMETERS: dict[str, tuple[Any, str]] = {
     "setup": ("", "label of the leg set-up, e.g. spring_only, hydraulic_1214H"),
     "orifice": ("", "damper orifice setting; empty for none"),
     "drop": ("free", "free (released from height_m) or slow (lowered by hand)"),
-    "height_m": (0.14, "foot clearance at release, metres"),
+    "height_m": (math.nan, "foot clearance at release, metres; needed for a free drop"),
     "mass_kg": (0.408, "drop mass, kilograms"),
 }
 
@@ -47,14 +51,19 @@ def condition_from_parameters(values: dict[str, Any]) -> Condition:
 
     The parameters are dynamically typed, because a command line types
     ``-p orifice:=2`` as an integer and ``-p height_m:=0`` as an integer too;
-    the condition's own checks decide what is acceptable.
+    the condition's own checks decide what is acceptable. A height that is
+    not set (NaN, the default) is none: a free drop then is refused, as the
+    contract refuses a free drop without its height.
     """
     orifice = values["orifice"]
+    height = values["height_m"]
+    if isinstance(height, float) and math.isnan(height):
+        height = None
     return Condition(
         setup=values["setup"],
         orifice=None if orifice in ("", None) else orifice,
         drop=values["drop"],
-        height_m=values["height_m"],
+        height_m=height,
         mass_kg=values["mass_kg"],
     )
 
@@ -66,6 +75,7 @@ class ConditionNode(Node):
             self.declare_parameter(
                 name, default, ParameterDescriptor(description=description, dynamic_typing=True)
             )
+        warn_unknown_parameters(self)
         try:
             self.condition = condition_from_parameters(self._values())
         except ConditionError as exc:

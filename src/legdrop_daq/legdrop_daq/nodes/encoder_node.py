@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -65,7 +65,14 @@ from legdrop_daq.encoder.emulator import SineMotion, TrajectoryMotion
 from legdrop_daq.encoder.sampler import SLOT_DTYPE, Sampler, SamplerConfig
 from legdrop_daq.encoder.stream import ClockMap, EncoderPipeline
 from legdrop_daq.nodes.main import run_node
-from legdrop_daq.nodes.params import check_float, declare_float, declare_int, declare_nice
+from legdrop_daq.nodes.params import (
+    check_float,
+    declare_float,
+    declare_int,
+    declare_nice,
+    declare_string,
+    warn_unknown_parameters,
+)
 
 #: Batches one drain publishes at most; a backlog goes out over several drains
 #: (three per batch period: twice real time). Bursts of ten per drain lost
@@ -87,77 +94,101 @@ _LEVEL = {
 
 class EncoderNode(Node):
     def __init__(self, *, handle_signals: bool = False, **kwargs: Any) -> None:
+        """Declare the parameters, start the sampler, create the publishers.
+
+        Long because each of the node's thirty parameters is declared, with
+        its range and whether it may change at run time, where it is used.
+        """
         super().__init__("encoder_node", **kwargs)
         declare_nice(self)
-        backend = self.declare_parameter("backend", "spidev").value
-        if backend not in BACKENDS:
-            raise ValueError(
-                f"parameter backend must be one of {', '.join(BACKENDS)}, got {backend!r}"
-            )
-        bus = declare_int(self, "bus", 0, "spidev bus: /dev/spidev<bus>.<device>", minimum=0)
-        device = declare_int(self, "device", 0, "spidev chip select", minimum=0)
-        clock_hz = declare_int(self, "clock_hz", 1_000_000, "SPI clock, 1..1000000 Hz", minimum=1)
-        spi_mode = declare_int(self, "spi_mode", 2, "SPI mode: 2 (recommended) or 3")
-        gpio_chip = self.declare_parameter("gpio_chip", "/dev/gpiochip0").value
-        csn_line = declare_int(self, "csn_line", -1, "GPIO line for CSn; -1 = SPI chip select")
-        clk_line = declare_int(self, "clk_line", -1, "gpio backend: CLK line")
-        do_line = declare_int(self, "do_line", -1, "gpio backend: DO line")
+        ro = {"read_only": True}  # acts at start only: ros2 param set refuses it
+        backend = declare_string(
+            self, "backend", "spidev", "spidev, gpio or emulated", choices=tuple(BACKENDS), **ro
+        )
+        bus = declare_int(self, "bus", 0, "spidev bus: /dev/spidev<bus>.<device>",
+                          minimum=0, maximum=255, **ro)  # fmt: skip
+        device = declare_int(self, "device", 0, "spidev chip select", minimum=0, maximum=255, **ro)
+        clock_hz = declare_int(self, "clock_hz", 1_000_000, "SPI clock, 1..1000000 Hz",
+                               minimum=1, maximum=1_000_000, **ro)  # fmt: skip
+        spi_mode = declare_int(self, "spi_mode", 2, "SPI mode: 2 (recommended) or 3",
+                               minimum=0, maximum=3, **ro)  # fmt: skip
+        gpio_chip = declare_string(self, "gpio_chip", "/dev/gpiochip0", "GPIO chip", **ro)
+        line = {"minimum": -1, "maximum": 1023, **ro}
+        csn_line = declare_int(self, "csn_line", -1, "GPIO line for CSn; -1 = SPI chip select",
+                               **line)  # fmt: skip
+        clk_line = declare_int(self, "clk_line", -1, "gpio backend: CLK line", **line)
+        do_line = declare_int(self, "do_line", -1, "gpio backend: DO line", **line)
         self.rate_hz = declare_float(
-            self, "rate_hz", ENCODER.rate_hz, "samples per second", positive=True
-        )
+            self, "rate_hz", ENCODER.rate_hz, "samples per second, up to 50000",
+            positive=True, maximum=50_000.0, **ro,
+        )  # fmt: skip
         batch_period_s = declare_float(
-            self, "batch_period_s", BATCH_PERIOD_S, "time span of one batch", positive=True
-        )
+            self, "batch_period_s", BATCH_PERIOD_S, "time span of one batch, up to 1 s",
+            positive=True, maximum=1.0, **ro,
+        )  # fmt: skip
         zero_offset_m = declare_float(self, "zero_offset_m", 0.0, "strip position reported as 0")
         direction = declare_int(self, "direction", 1, "+1 or -1: sign of the position")
         if direction not in (1, -1):
             raise ValueError(f"parameter direction must be 1 or -1, got {direction}")
-        self.joint_name = self.declare_parameter("joint_name", SLIDER_JOINT).value
-        dashboard_rate_hz = declare_float(
-            self, "dashboard_rate_hz", 100.0, "joint_state rate; 0 = off", minimum=0.0
+        self.joint_name = declare_string(
+            self, "joint_name", SLIDER_JOINT, "joint of legdrop/encoder/joint_state", **ro
         )
-        rt_priority = declare_int(self, "rt_priority", 0, "sampler SCHED_FIFO priority; 0 = off")
-        cpu = declare_int(self, "cpu", -1, "pin the sampler to this CPU; -1 = any")
+        if not self.joint_name:
+            raise ValueError("parameter joint_name must not be empty")
+        dashboard_rate_hz = declare_float(
+            self, "dashboard_rate_hz", 100.0, "joint_state rate; 0 = off",
+            minimum=0.0, maximum=1000.0, **ro,
+        )  # fmt: skip
+        rt_priority = declare_int(self, "rt_priority", 0, "sampler SCHED_FIFO priority; 0 = off",
+                                  minimum=0, maximum=99, **ro)  # fmt: skip
+        cpu = declare_int(self, "cpu", -1, "pin the sampler to this CPU; -1 = any",
+                          minimum=-1, maximum=1023, **ro)  # fmt: skip
         spin_s = declare_float(
             self, "spin_s", 50e-6, "busy-wait before each deadline; >= 1/rate_hz: never sleep",
-            minimum=0.0,
+            minimum=0.0, maximum=1.0, **ro,
         )  # fmt: skip
         max_catch_up_s = declare_float(
-            self, "max_catch_up_s", 1.0, "read missed deadlines up to this far behind", minimum=0.0
-        )
+            self, "max_catch_up_s", 1.0, "read missed deadlines up to this far behind",
+            minimum=0.0, maximum=60.0, **ro,
+        )  # fmt: skip
         magnitude_period_s = declare_float(
             self, "magnitude_period_s", 1.0, "field magnitude read period; 0 = at start only",
-            minimum=0.0,
+            minimum=0.0, maximum=3600.0, **ro,
         )  # fmt: skip
         self.duration_s = declare_float(
-            self, "duration_s", 0.0, "stop after this long; 0 = until Ctrl-C", minimum=0.0
+            self, "duration_s", 0.0, "stop after this long; 0 = until Ctrl-C", minimum=0.0, **ro
         )
         motion: Any = SineMotion(
-            amplitude_m=declare_float(self, "emulated_amplitude_m", 0.006, "emulated motion"),
-            frequency_hz=declare_float(self, "emulated_frequency_hz", 0.04, "emulated motion"),
-            offset_m=declare_float(self, "emulated_offset_m", 0.0, "emulated motion"),
-        )
-        trajectory = self.declare_parameter(
-            "emulated_trajectory", "",
-            ParameterDescriptor(description="emulated chip: .npz trajectory (t_s, position_m)"
-                                " to follow instead of the sine"),
-        ).value  # fmt: skip
+            amplitude_m=declare_float(self, "emulated_amplitude_m", 0.006, "emulated motion, m",
+                                      minimum=0.0, maximum=10.0, **ro),
+            frequency_hz=declare_float(self, "emulated_frequency_hz", 0.04, "emulated motion, Hz",
+                                       minimum=0.0, maximum=1000.0, **ro),
+            offset_m=declare_float(self, "emulated_offset_m", 0.0, "emulated motion, m",
+                                   minimum=-10.0, maximum=10.0, **ro),
+        )  # fmt: skip
+        trajectory = declare_string(
+            self, "emulated_trajectory", "",
+            "emulated chip: .npz trajectory (t_s, position_m) to follow instead of the sine", **ro,
+        )  # fmt: skip
         trajectory_start_s = declare_float(
             self, "emulated_start_s", 0.0,
             "node-clock time (s) of the trajectory's t = 0; 0 = when the node starts",
-            minimum=0.0,
+            minimum=0.0, **ro,
         )  # fmt: skip
         if trajectory:
             if trajectory_start_s == 0.0:
                 trajectory_start_s = self.get_clock().now().nanoseconds * 1e-9
             motion = TrajectoryMotion.from_file(trajectory, trajectory_start_s)
         bit_error_rate = declare_float(
-            self, "emulated_bit_error_rate", 0.0, "emulated chip: bit flip probability", minimum=0.0
-        )
+            self, "emulated_bit_error_rate", 0.0, "emulated chip: bit flip probability, 0..1",
+            minimum=0.0, maximum=1.0, **ro,
+        )  # fmt: skip
         self.wait_for_subscribers = declare_int(
             self, "wait_for_subscribers", 0,
-            "publish once this many subscribers listen (the ring holds 8 s meanwhile)", minimum=0,
+            "publish once this many subscribers listen (the ring holds 8 s meanwhile)",
+            minimum=0, maximum=1000, **ro,
         )  # fmt: skip
+        warn_unknown_parameters(self)
         self.clock_map = ClockMap()
         self.clock_map.start([self._clock_reading() for _ in range(7)])
         # The emulated chip's motion runs on the node's clock as the stamps map it,

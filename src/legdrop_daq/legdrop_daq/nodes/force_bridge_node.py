@@ -58,7 +58,14 @@ from legdrop_daq.force.calibration import UNO_DEFAULT_REFERENCE_V, ForceCalibrat
 from legdrop_daq.force.protocol import BAUD
 from legdrop_daq.force.serial_link import LinkState, SerialLink, pyserial_opener
 from legdrop_daq.nodes.main import run_node
-from legdrop_daq.nodes.params import check_float, declare_float, declare_int, declare_nice
+from legdrop_daq.nodes.params import (
+    check_float,
+    declare_float,
+    declare_int,
+    declare_nice,
+    declare_string,
+    warn_unknown_parameters,
+)
 
 _CALIBRATION = ("newtons_per_volt", "zero_n", "adc_reference_v")
 _DIAGNOSTICS_PERIOD_S = 1.0
@@ -73,10 +80,12 @@ class ForceBridgeNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("force_bridge_node", **kwargs)
         declare_nice(self)
-        self.port = self.declare_parameter(
-            "port", "/dev/ttyACM0", ParameterDescriptor(description="the Arduino's serial port")
-        ).value
-        self.baud = declare_int(self, "baud", BAUD, "serial baud rate (the firmware's)", minimum=1)
+        ro = {"read_only": True}  # acts at start only: ros2 param set refuses it
+        self.port = declare_string(self, "port", "/dev/ttyACM0", "the Arduino's serial port", **ro)
+        if not self.port:
+            raise ValueError("parameter port must not be empty")
+        self.baud = declare_int(self, "baud", BAUD, "serial baud rate (the firmware's)",
+                                minimum=1, maximum=4_000_000, **ro)  # fmt: skip
         self.declare_parameter(
             "newtons_per_volt",
             math.nan,
@@ -91,37 +100,46 @@ class ForceBridgeNode(Node):
         )
         calibration = self._calibration(self._values())
         batch_period_s = declare_float(
-            self, "batch_period_s", BATCH_PERIOD_S, "time span of one batch", positive=True
-        )
+            self, "batch_period_s", BATCH_PERIOD_S, "time span of one batch, up to 1 s",
+            positive=True, maximum=1.0, **ro,
+        )  # fmt: skip
         dashboard_rate_hz = declare_float(
-            self, "dashboard_rate_hz", 100.0, "legdrop/force/wrench rate; 0 = off", minimum=0.0
-        )
+            self, "dashboard_rate_hz", 100.0, "legdrop/force/wrench rate; 0 = off",
+            minimum=0.0, maximum=1000.0, **ro,
+        )  # fmt: skip
         self.tare_samples = declare_int(
-            self, "tare_samples", 200, "samples averaged by ~/tare", minimum=1
+            self, "tare_samples", 200, "samples averaged by ~/tare", minimum=1, maximum=60_000, **ro
         )
         retry_period_s = declare_float(
-            self, "retry_period_s", 1.0, "time between attempts to open the port", positive=True
-        )
+            self, "retry_period_s", 1.0, "time between attempts to open the port",
+            positive=True, maximum=3600.0, **ro,
+        )  # fmt: skip
         self.open_timeout_s = declare_float(
             self,
             "open_timeout_s",
             0.0,
             "exit (status 1) if the port has not opened this long after start; 0 = retry forever",
             minimum=0.0,
+            read_only=True,
         )
         reader_rt_priority = declare_int(
             self, "reader_rt_priority", 0,
             "SCHED_FIFO priority of the serial reader thread, 1..99; 0 = normal scheduling",
-            minimum=0, maximum=99,
+            minimum=0, maximum=99, **ro,
         )  # fmt: skip
-        self.frame_id = self.declare_parameter("frame_id", "force_plate").value
+        self.frame_id = declare_string(
+            self, "frame_id", "force_plate", "frame of legdrop/force/wrench", **ro
+        )
         usb_latency_s = declare_float(
             self,
             "usb_latency_s",
             0.0,
             "least latency of the USB serial path beyond the frame's own bytes",
             minimum=0.0,
+            maximum=1.0,
+            read_only=True,
         )
+        warn_unknown_parameters(self)
 
         self.bridge = ForceBridge(calibration, baud=self.baud, usb_latency_s=usb_latency_s)
         self._lock = threading.Lock()

@@ -23,7 +23,7 @@ from std_msgs.msg import Float64MultiArray
 
 from legdrop_daq.contract import BATCH_PERIOD_S, BATCH_QOS, ENCODER, FORCE, rclpy_qos
 from legdrop_daq.node_main import run_node
-from legdrop_daq.params import declare_float, declare_int
+from legdrop_daq.params import declare_float, declare_int, warn_unknown_parameters
 from legdrop_sim.pattern import PatternSource
 
 
@@ -31,16 +31,36 @@ class PatternNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("pattern_node", **kwargs)
         self.encoder_rate_hz = declare_float(
-            self, "encoder_rate_hz", ENCODER.rate_hz, "encoder samples per second", positive=True
+            self,
+            "encoder_rate_hz",
+            ENCODER.rate_hz,
+            "encoder samples per second",
+            positive=True,
+            read_only=True,
         )
         self.force_rate_hz = declare_float(
-            self, "force_rate_hz", FORCE.rate_hz, "force samples per second", positive=True
+            self,
+            "force_rate_hz",
+            FORCE.rate_hz,
+            "force samples per second",
+            positive=True,
+            read_only=True,
         )
         batch_period_s = declare_float(
-            self, "batch_period_s", BATCH_PERIOD_S, "time span of one batch", positive=True
+            self,
+            "batch_period_s",
+            BATCH_PERIOD_S,
+            "time span of one batch",
+            positive=True,
+            read_only=True,
         )
         self.duration_s = declare_float(
-            self, "duration_s", 0.0, "seconds of pattern; 0 = until Ctrl-C", minimum=0.0
+            self,
+            "duration_s",
+            0.0,
+            "seconds of pattern; 0 = until Ctrl-C",
+            minimum=0.0,
+            read_only=True,
         )
         self.wait_for_subscribers = declare_int(
             self,
@@ -48,7 +68,9 @@ class PatternNode(Node):
             0,
             "start once this many subscribers listen to each batch topic",
             minimum=0,
+            read_only=True,
         )
+        warn_unknown_parameters(self)
         qos = rclpy_qos(BATCH_QOS)
         self._streams = [
             (

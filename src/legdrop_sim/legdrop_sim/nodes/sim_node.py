@@ -40,6 +40,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -62,7 +63,7 @@ from legdrop_daq.contract import (
     rclpy_qos,
 )
 from legdrop_daq.node_main import run_node
-from legdrop_daq.params import declare_float, declare_int
+from legdrop_daq.params import declare_float, declare_int, warn_unknown_parameters
 from legdrop_sim.campaign import CampaignBuilder, CampaignError, status_function
 from legdrop_sim.config import NODE_DEFAULTS, PARAMETERS, config_from_parameters
 from legdrop_sim.messages import rclpy_condition, rclpy_messages, rclpy_time
@@ -76,6 +77,7 @@ class SimNode(Node):
         super().__init__("sim_node", **kwargs)
         values = self._declare_bench_parameters()
         dashboard_rate_hz = self._declare_node_parameters()
+        warn_unknown_parameters(self)
         config = config_from_parameters(values)
         self.builder = CampaignBuilder(
             values["setup"],
@@ -133,34 +135,37 @@ class SimNode(Node):
     def _declare_bench_parameters(self) -> dict[str, Any]:
         """The simulated bench's parameters (legdrop_sim.config.PARAMETERS)."""
         values: dict[str, Any] = {}
-        for p in PARAMETERS:
+        for p in PARAMETERS:  # (all of them act at start only)
             if isinstance(p.default, (bool, str)):
-                values[p.name] = self.declare_parameter(p.name, p.default).value
+                descriptor = ParameterDescriptor(description=p.description, read_only=True)
+                values[p.name] = self.declare_parameter(p.name, p.default, descriptor).value
             elif isinstance(p.default, int):
-                values[p.name] = declare_int(self, p.name, p.default, p.description)
+                values[p.name] = declare_int(self, p.name, p.default, p.description, read_only=True)
             else:
-                values[p.name] = declare_float(self, p.name, p.default, p.description)
+                values[p.name] = declare_float(
+                    self, p.name, p.default, p.description, read_only=True
+                )
         return values
 
     def _declare_node_parameters(self) -> float:
         """The publication's parameters; returns the dashboard rate."""
         self.speed = declare_float(
             self, "speed", NODE_DEFAULTS["speed"], "1 = real time; > 1 faster, publishing /clock",
-            positive=True,
+            positive=True, read_only=True,
         )  # fmt: skip
         self.start_time_s = declare_float(
             self, "start_time_s", NODE_DEFAULTS["start_time_s"],
             "stamp (s) of the campaign's start; 0 = the node clock when it starts. With"
             " speed > 1, chains campaigns on one simulated clock",
-            minimum=0.0,
+            minimum=0.0, read_only=True,
         )  # fmt: skip
         self.wait_for_subscribers = declare_int(
             self, "wait_for_subscribers", NODE_DEFAULTS["wait_for_subscribers"],
-            "start once this many subscribers listen", minimum=0,
+            "start once this many subscribers listen", minimum=0, read_only=True,
         )  # fmt: skip
         return declare_float(
             self, "dashboard_rate_hz", NODE_DEFAULTS["dashboard_rate_hz"],
-            "joint_state and wrench rate; 0 = off", minimum=0.0,
+            "joint_state and wrench rate; 0 = off", minimum=0.0, read_only=True,
         )  # fmt: skip
 
     # -- the campaign, in a background thread
