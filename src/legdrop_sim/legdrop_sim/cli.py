@@ -20,7 +20,7 @@ import time
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
-from legdrop_daq.cli import HelpFormatter, float_range, int_range
+from legdrop_daq.cli import HelpFormatter, float_range, int_range, one_line
 from legdrop_daq.contract import DROP_MODES
 from legdrop_sim.calibration import DAMPER_KINDS, REFERENCE_HEIGHT_M, CalibrationError, calibrate
 from legdrop_sim.config import SimConfigError, config_from_parameters, load_parameter_file
@@ -233,7 +233,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         command = {"drop": _drop, "calibrate": _calibrate, "table": _table, "bag": _bag}
         return command[args.command](args)
     except UsageError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        print(f"{PROG}: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
     except (
         DropError,

@@ -247,7 +247,8 @@ class BatchStream(TableLayout):
         if not np.isfinite(arr.sum(axis=0)).all():  # a NaN or inf anywhere
             return False
         whole = arr[:, ::3]  # index and flags columns
-        ints = whole.astype(np.int64)
+        with np.errstate(invalid="ignore"):  # (out of int64's range: refused below)
+            ints = whole.astype(np.int64)
         if not (ints == whole).all() or ints.min() < 0 or ints.max() >= _INDEX_LIMIT:
             return False
         return not (ints[:, 1] & ~self.known_flags).any()

@@ -59,7 +59,6 @@ Run it by hand to try the bridge without an Arduino::
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import math
 import os
@@ -72,6 +71,7 @@ from pathlib import Path
 
 import numpy as np
 
+from legdrop_daq.cli import ArgumentParser, float_range
 from legdrop_daq.force.calibration import ADC_MAX_COUNT, ForceCalibration
 from legdrop_daq.force.protocol import (
     SAMPLE_PERIOD_US,
@@ -345,7 +345,7 @@ class ArduinoStandIn:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="python -m legdrop_daq.force.arduino_standin",
         description="The force firmware's frames on a pseudo-terminal, for trying the"
         " bridge node without an Arduino.",
@@ -353,11 +353,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--link", required=True, help="path of the port to create, e.g. /tmp/ttyFORCE"
     )
-    parser.add_argument("--seconds", type=float, default=0.0, help="run time; 0 = until Ctrl-C")
-    parser.add_argument("--mean", type=float, default=512.0, help="mean ADC counts")
-    parser.add_argument("--amplitude", type=float, default=300.0, help="sine amplitude, counts")
-    parser.add_argument("--frequency", type=float, default=1.0, help="sine frequency, Hz")
-    parser.add_argument("--crystal-ppm", type=float, default=0.0)
+    parser.add_argument(
+        "--seconds", type=float_range(0.0), default=0.0, help="run time; 0 = until Ctrl-C"
+    )
+    parser.add_argument(
+        "--mean", type=float_range(0.0, ADC_MAX_COUNT), default=512.0, help="mean ADC counts"
+    )
+    parser.add_argument(
+        "--amplitude", type=float_range(0.0, ADC_MAX_COUNT), default=300.0,
+        help="sine amplitude, counts",
+    )  # fmt: skip
+    parser.add_argument(
+        "--frequency", type=float_range(0.0, 500.0), default=1.0, help="sine frequency, Hz"
+    )
+    parser.add_argument(
+        "--crystal-ppm", type=float_range(-10_000.0, 10_000.0), default=0.0,
+        help="how fast the device's clock runs against the host's",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     standin = ArduinoStandIn(
         lambda t: args.mean + args.amplitude * math.sin(2 * math.pi * args.frequency * t),

@@ -22,6 +22,8 @@ import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+from legdrop_daq.cli import one_line
+
 
 def run_node(
     make_node: Callable[[], Any],
@@ -43,7 +45,7 @@ def run_node(
         try:
             node = make_node()
         except startup_errors as exc:
-            print(f"{prog}: {exc}", file=sys.stderr)
+            print(f"{prog}: {one_line(str(exc))}", file=sys.stderr)
             return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)
