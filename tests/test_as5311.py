@@ -291,7 +291,9 @@ def test_a_stall_in_free_fall_keeps_the_count_by_predicting_the_travel(stall_s):
     error = strip * as5311.METRES_PER_COUNT - true
     error -= error[0]
     assert np.abs(error).max() < 8 * as5311.METRES_PER_COUNT  # no pole pair lost
-    assert not jumps.any()
+    # From about 6 ms on a touch-down during the stall could have put it a pole
+    # pair off: the read is flagged for the analysis to check (tests/test_pole_slip.py).
+    assert jumps.tolist() == [i == 200 and stall_s > 0.0055 for i in range(400)]
     assert unwrapper.predicted == 1
 
 
@@ -305,7 +307,7 @@ def test_a_stall_across_two_blocks_predicts_from_the_earlier_block():
     second, jumps = unwrapper.push(counts[150:], t[150:], np.ones(150, bool))
     strip = np.concatenate((first, second)) * as5311.METRES_PER_COUNT
     assert np.abs(strip - true - (strip[0] - true[0])).max() < 3 * as5311.METRES_PER_COUNT
-    assert not jumps.any()
+    assert jumps.tolist() == [i == 0 for i in range(150)]  # 6 ms: flagged for the analysis
 
 
 def test_after_a_stall_a_read_far_from_the_prediction_is_flagged():

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -29,6 +30,8 @@ WORD_BITS = 18
 INTERNAL_RATE_HZ = 10.4e3
 #: Fastest motion the absolute output follows.
 MAX_TRACKING_SPEED_MPS = 2.3
+#: Gravity (the hip falls freely between drops).
+G_MPS2 = 9.81
 #: Serial clock limit.
 MAX_CLOCK_HZ = 1.0e6
 #: CSn falling to the first clock edge, at least.
@@ -336,19 +339,27 @@ class Unwrapper:
     After a stall (more than ``predict_after_s`` between two valid reads: a
     busy machine, a run of invalid reads) the magnet may have travelled more
     than half a pole pair: at 1.7 m/s that takes 0.6 ms. Then the wrap count
-    is chosen nearest to the position predicted from the velocity of the
-    reads before the stall (the hip's velocity is continuous; in free fall
-    the prediction is off by g dt^2 / 2, 0.5 mm after 10 ms), and the read
-    is flagged when it is further from the prediction than an acceleration
-    of ``max_accel_mps2`` (10 g; the bench's peak force is 6.3 body weights)
-    explains, or than the speed limit allows.
+    is chosen nearest to the position the motion before the stall predicts:
+    a parabola fitted to the last ``history_s`` of reads, whose acceleration
+    is taken as gravity when it is that within its uncertainty (the hip in
+    flight: a 20 ms stall at 2 m/s then unwraps right), and as fitted
+    otherwise (in contact). The read is flagged with :data:`JUMP_FLAG` when
+    the prediction cannot decide: when a second wrap count lies within what
+    the prediction does not know (the fit's uncertainty, the chip holding its
+    sample one internal period, and an acceleration that may change over the
+    stall by up to ``max_accel_mps2`` plus gravity: a touch-down during a
+    stall in flight), or when the read is further from the prediction than
+    that; from about 5 ms of stall on. ``ambiguous`` counts those. A
+    pole-pair step the prediction got wrong stays in every later position;
+    the analysis checks the flagged reads against the flight parabola
+    (legdrop_analysis.pole_slip) and repairs a whole-pole step or says so.
 
     Invalid reads (parity error, COF, OCF not ready) are skipped: they
     neither move nor reset the count. The first valid read gives strip
     position counts * 0.488 um, inside the first pole pair.
     """
 
-    _HISTORY = 64  # reads kept for the velocity before a stall
+    _HISTORY = 160  # reads kept for the motion before a stall (20 ms at 8 kHz)
 
     def __init__(
         self,
@@ -358,13 +369,15 @@ class Unwrapper:
         noise_counts: int = 16,
         predict_after_s: float = 250e-6,
         max_accel_mps2: float = 100.0,
-        velocity_window_s: float = 2e-3,
+        history_s: float = 10e-3,
     ) -> None:
+        self.max_speed_mps = max_speed_mps
         self.max_counts_per_s = max_speed_mps * margin / METRES_PER_COUNT
         self.noise_counts = noise_counts
         self.predict_after_s = predict_after_s
         self.max_accel_counts = max_accel_mps2 / METRES_PER_COUNT
-        self.velocity_window_s = velocity_window_s
+        self.history_s = history_s
+        self.ambiguous = 0  # reads after a stall whose wrap count the motion could not decide
         self.last_counts: int | None = None  # unwrapped counts of the last valid read
         self.last_time_s: float = 0.0
         self._hist_t = np.empty(0)
@@ -397,10 +410,13 @@ class Unwrapper:
         half = COUNTS_PER_POLE_PAIR // 2
         step = (step + half) % COUNTS_PER_POLE_PAIR - half
         dt = np.diff(np.concatenate((prev_t, t)))
-        # The chip's output moves in steps of its internal period, so two reads
-        # a few us apart (caught up after a stall) may differ by a whole period.
-        span = np.maximum(np.abs(dt), 1.0 / INTERNAL_RATE_HZ)
-        limit = np.minimum(span * self.max_counts_per_s + self.noise_counts, half - 1)
+        # The chip's output moves in steps of its internal period: between two
+        # reads dt apart it takes up to floor(dt f) + 1 of them (two reads a few
+        # us apart, caught up after a stall, may differ by a whole period).
+        # (The internal rate differs from chip to chip: up to 5 % either way.)
+        steps = np.floor(np.abs(dt) * INTERNAL_RATE_HZ * 1.05) + 1.0
+        step_counts = self.max_speed_mps / (0.95 * INTERNAL_RATE_HZ) / METRES_PER_COUNT
+        limit = np.minimum(steps * step_counts + self.noise_counts, half - 1)
         jumped = np.abs(step) > limit
         absolute = base + np.cumsum(step)
         if self.last_counts is not None or len(c) > 1:
@@ -428,37 +444,73 @@ class Unwrapper:
         absolute: np.ndarray,
         jumped: np.ndarray,
     ) -> None:
-        """Re-unwrap read ``k`` (after a stall) from the velocity before it; shift
-        the reads after it with it."""
+        """Re-unwrap read ``k`` (after a stall) from the motion before it; shift
+        the reads after it with it; flag it when the motion cannot decide."""
         hist_t = np.concatenate((self._hist_t, t[:k]))[-self._HISTORY :]
         hist_c = np.concatenate((self._hist_c, absolute[:k].astype(np.float64)))[-self._HISTORY :]
-        # Least squares over the last velocity_window_s: the chip holds each of
-        # its samples for ~96 us, and reads caught up after a stall come in a
-        # burst, so two reads alone say little about the speed.
-        # (If the window holds too short a span, after repeated stalls, the
-        # whole history is used.)
-        recent = hist_t >= hist_t[-1] - self.velocity_window_s
-        if hist_t[-1] - hist_t[recent][0] < 0.25 * self.velocity_window_s:
-            recent[:] = True
-        ht, hc = hist_t[recent], hist_c[recent]
-        previous = hc[-1]
-        velocity = 0.0
-        if len(ht) > 2 and ht[-1] > ht[0]:
-            tm = ht - ht.mean()
-            velocity = float(np.dot(tm, hc - hc.mean()) / np.dot(tm, tm))
-        predicted = previous + velocity * dt[k]
+        position, velocity, accel, sigma, flight = self._motion(hist_t, hist_c)
+        gap = float(t[k] - hist_t[-1])
+        predicted = position + velocity * gap + 0.5 * accel * gap * gap
         half = COUNTS_PER_POLE_PAIR // 2
         offset = (int(c[k]) - round(predicted) + half) % COUNTS_PER_POLE_PAIR - half
         chosen = round(predicted) + offset
         absolute[k:] += chosen - absolute[k]
         self.predicted += 1
-        # what the prediction cannot know: acceleration over the stall, the
-        # chip holding its sample up to one internal period, and the error of
-        # the velocity (a few percent over the window)
-        accel_limit = (
-            0.5 * self.max_accel_counts * dt[k] ** 2
-            + abs(velocity) * (1.0 / INTERNAL_RATE_HZ + 0.05 * dt[k])
+        # What the prediction does not know: its own error, the chip holding a
+        # sample for up to one internal period, and an acceleration that may
+        # change over the stall by up to max_accel_mps2 plus gravity (a touch-
+        # down during a stall in flight; the analysis knows where it was).
+        del flight
+        change = self.max_accel_counts + G_MPS2 / METRES_PER_COUNT
+        unknown = (
+            3.0 * sigma(gap)
+            + abs(velocity) / INTERNAL_RATE_HZ
+            + 0.5 * change * gap * gap
             + self.noise_counts
         )
         speed_limit = dt[k] * self.max_counts_per_s + self.noise_counts
-        jumped[k] = abs(offset) > min(accel_limit, half - 1) or abs(chosen - previous) > speed_limit
+        undecided = COUNTS_PER_POLE_PAIR - abs(offset) <= unknown  # another count fits too
+        if undecided or abs(offset) > unknown or abs(chosen - hist_c[-1]) > speed_limit:
+            jumped[k] = True
+            self.ambiguous += int(undecided)
+
+    def _motion(self, t: np.ndarray, c: np.ndarray) -> tuple[float, float, float, Any, bool]:
+        """Position, velocity and acceleration (counts, /s, /s^2) at the last
+        read from a parabola through the last ``history_s`` of reads, a
+        function giving the prediction's standard error after a gap, and
+        whether the motion is a free fall (the acceleration is gravity's)."""
+        recent = t >= t[-1] - self.history_s
+        tt, cc = t[recent] - t[-1], c[recent]
+        if len(tt) < 6 or tt[0] > -0.25 * self.history_s:
+            # a short history (repeated stalls): a straight line through it
+            v = float((cc[-1] - cc[0]) / -tt[0]) if len(tt) > 1 and tt[0] < 0 else 0.0
+            return float(cc[-1]), v, 0.0, lambda gap: abs(v) * 0.1 * gap, False
+        gravity = G_MPS2 / METRES_PER_COUNT
+        design = np.column_stack((np.ones_like(tt), tt, 0.5 * tt * tt))
+        coef, cov = _least_squares(design, cc)
+        a_fit, sa = float(coef[2]), float(np.sqrt(cov[2, 2]))
+        if abs(abs(a_fit) - gravity) <= max(3.0 * sa, 0.3 * gravity):
+            # a free fall: its acceleration is known, fit position and velocity only
+            accel = float(np.copysign(gravity, a_fit))
+            coef2, cov2 = _least_squares(design[:, :2], cc - 0.5 * accel * tt * tt)
+            return (
+                float(coef2[0]), float(coef2[1]), accel,
+                lambda gap: _standard_error(cov2, np.array([1.0, gap])), True,
+            )  # fmt: skip
+        accel = float(np.clip(a_fit, -gravity - self.max_accel_counts, self.max_accel_counts))
+        return (
+            float(coef[0]), float(coef[1]), accel,
+            lambda gap: _standard_error(cov, np.array([1.0, gap, 0.5 * gap * gap])), False,
+        )  # fmt: skip
+
+
+def _least_squares(design: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Coefficients and their covariance (residual variance, at least one count)."""
+    coef, *_ = np.linalg.lstsq(design, y, rcond=None)
+    resid = y - design @ coef
+    s2 = float(resid @ resid) / max(len(y) - design.shape[1], 1) + 1.0
+    return coef, s2 * np.linalg.pinv(design.T @ design)
+
+
+def _standard_error(cov: np.ndarray, g: np.ndarray) -> float:
+    return float(np.sqrt(max(float(g @ cov @ g), 0.0)))
