@@ -1,4 +1,4 @@
-"""No silent pole-pair slip: read stalls at the highest speeds of a drop.
+"""No silent pole-pair slip: read stalls at the highest speeds of a drop, and the analysis.
 
 The emulated AS5311 follows a drop written out here (a free fall from rest
 to 2.2 m/s, near the chip's 2.3 m/s tracking limit, then a spring-and-gravity
@@ -10,6 +10,10 @@ pole pair lost), or the read after the stall must be flagged; a flight stall
 of up to 20 ms must unwrap right (flagged from about 5 ms on: a touch-down
 could have come during it, which the analysis, knowing where it was, checks),
 and a stall of up to 3 ms must not be flagged.
+
+The analysis (legdrop_analysis.pole_slip) then takes a whole-pole step at a
+flagged read in the flight out against the flight parabola, and says so; a
+flagged read in the contact it cannot check, and says that.
 """
 
 from __future__ import annotations
@@ -18,7 +22,12 @@ import math
 
 import numpy as np
 import pytest
+from analytic_drops import Leg, Sensors, drop_sequence, feed, sample
 
+from legdrop_analysis.drop_result import WARN
+from legdrop_analysis.pole_slip import repair_pole_steps
+from legdrop_analysis.segmentation import DropAnalyser
+from legdrop_analysis.settings import AnalysisSettings
 from legdrop_daq.encoder import as5311
 from legdrop_daq.encoder.emulator import EmulatedChip
 
@@ -94,3 +103,75 @@ def test_a_stall_unwraps_right_or_its_read_is_flagged(start, length):
         assert first_slip is None
     if length <= 0.003:  # too short for a pole pair to be in doubt
         assert not flags.any()
+
+
+# -- the analysis: a whole-pole step against the flight parabola -------------------
+
+
+def flight(t: np.ndarray) -> np.ndarray:
+    return 0.4 - 1.2 * t - 0.5 * G * t * t
+
+
+def test_a_whole_pole_step_in_flight_is_taken_out():
+    t = np.arange(400) / 8000.0
+    truth = flight(t)
+    y = truth + np.where(t >= t[200], 2 * as5311.POLE_PAIR_M, 0.0)
+    y += np.random.default_rng(3).normal(0.0, 2e-6, len(t))
+    repaired, notes = repair_pole_steps(t, y, np.array([t[200]]), flight_end=1.0)
+    assert np.abs(repaired - truth).max() < 1e-5
+    assert len(notes) == 1 and "+4 mm" in notes[0] and "repaired" in notes[0]
+
+
+def test_a_stall_that_did_not_slip_is_left_alone_in_silence():
+    t = np.arange(400) / 8000.0
+    repaired, notes = repair_pole_steps(t, flight(t), np.array([t[200]]), flight_end=1.0)
+    assert np.array_equal(repaired, flight(t)) and notes == []
+
+
+def test_a_doubt_the_flight_cannot_check_is_said_and_a_stray_step_is_not_repaired():
+    t = np.arange(400) / 8000.0
+    y = flight(t)
+    _, notes = repair_pole_steps(t, y, np.array([t[200]]), flight_end=t[205])  # no flight after
+    assert len(notes) == 1 and "may be a pole pair (2 mm) off" in notes[0]
+    odd = y + np.where(t >= t[200], 1.0e-3, 0.0)
+    kept, notes = repair_pole_steps(t, odd, np.array([t[200]]), flight_end=1.0)
+    assert np.array_equal(kept, odd) and "no whole number of pole pairs" in notes[0]
+
+
+def stalled(encoder: np.ndarray, seq, at: float, length: float, slip_m: float) -> np.ndarray:
+    """The encoder table as a read stall leaves it: the reads of the stall come
+    at its end, 20 us apart (their values the motion's then), the first one
+    flagged as the reader flags a doubt, and everything after it ``slip_m`` off."""
+    table = encoder.copy()
+    t = table[:, 1]
+    at += Sensors().stamp0  # stamps: sequence time plus the sensors' stamp origin
+    inside = np.flatnonzero((t >= at) & (t < at + length))
+    t[inside] = at + length + 20e-6 * np.arange(len(inside))
+    y, _ = seq.evaluate(t[inside] - Sensors().stamp0)
+    table[inside, 2] = y
+    table[inside[0], 3] = int(as5311.JUMP_FLAG)
+    table[inside[0] :, 2] += slip_m
+    return table
+
+
+@pytest.mark.parametrize("slip_pairs", [1, -1, 0])
+def test_the_analysis_repairs_a_slip_in_the_flight_before_touch_down(slip_pairs):
+    seq = drop_sequence(Leg(k=4000.0, d=20.0), drops=1, bounces=0)
+    encoder, force = sample(seq, Sensors())
+    t_td = seq.truths[0].t_td
+    # in the flight the contact's analysis fits its touch-down to
+    table = stalled(encoder, seq, t_td - 0.008, 0.001, slip_pairs * as5311.POLE_PAIR_M)
+    (result,) = [r for r in feed(DropAnalyser(AnalysisSettings()), table, force) if not r.bounce]
+    assert result.figures["e_effective_j"] == pytest.approx(seq.truths[0].energy, rel=0.01)
+    repaired = [w for w in result.warnings if "repaired against the flight parabola" in w]
+    assert len(repaired) == (1 if slip_pairs else 0), result.warnings
+
+
+def test_the_analysis_says_when_a_slip_in_the_contact_cannot_be_checked():
+    seq = drop_sequence(Leg(k=4000.0, d=20.0), drops=1, bounces=0)
+    encoder, force = sample(seq, Sensors())
+    t_td = seq.truths[0].t_td
+    table = stalled(encoder, seq, t_td + 0.01, 0.008, as5311.POLE_PAIR_M)
+    (result,) = [r for r in feed(DropAnalyser(AnalysisSettings()), table, force) if not r.bounce]
+    assert result.level == WARN
+    assert any("may be a pole pair (2 mm) off" in w for w in result.warnings), result.warnings

@@ -37,6 +37,7 @@ from legdrop_analysis.contact_analysis import (
 )
 from legdrop_analysis.contact_scan import Contact, ContactScanner
 from legdrop_analysis.drop_result import FIGURE_KEYS, OK, WARN, DropResult, plain_value
+from legdrop_analysis.pole_slip import repair_pole_steps
 from legdrop_analysis.settings import AnalysisSettings, SettingsError
 from legdrop_analysis.stream_assembly import SampleSeries
 from legdrop_analysis.touch_down import (
@@ -46,6 +47,11 @@ from legdrop_analysis.touch_down import (
 )
 from legdrop_analysis.work_loop import G, WorkLoop, WorkLoopError, compute_work_loop
 from legdrop_daq.contract import ENCODER, FORCE, INDEX, STAMP, Condition
+from legdrop_daq.encoder.as5311 import JUMP_FLAG
+
+#: The hip is taken to fly freely until this long before the force says contact
+#: (the force stamps' lag, and the foot's first touch, are shorter).
+_BEFORE_CONTACT_S = 0.002
 
 __all__ = [
     "FIGURE_KEYS",
@@ -74,7 +80,7 @@ class DropAnalyser:
     # ----------------------------------------------------------------- state
 
     def _reset_state(self) -> None:
-        self.encoder = SampleSeries(ENCODER)
+        self.encoder = SampleSeries(ENCODER, doubt_flags=int(JUMP_FLAG))
         self.force = SampleSeries(FORCE)
         self.noise_rms_n: float | None = None
         self._noise_until: float | None = None
@@ -230,6 +236,15 @@ class DropAnalyser:
         t1 = contact.t_release + s.lookahead_s
         te, ye = self.encoder.window(t0, t1)
         tf, ff = self.force.window(t0, t1)
+        # A read stall where the wrap count was in doubt: checked against the
+        # flight (before the sample times are fitted to it), from the first
+        # sample stamped after the flagged read.
+        doubts = self.encoder.doubts(t0, t1)
+        if len(doubts) and len(te):
+            ye, notes = repair_pole_steps(
+                te, ye, doubts + 1e-9, contact.t_start - _BEFORE_CONTACT_S, gravity_mps2=G
+            )
+            warnings.extend(notes)
         te = self._sample_times(te, ye, t0, lo_edge, warnings)
         # Reads that came late, one after the other, can return one internal
         # sample twice: it is one position, at one time.

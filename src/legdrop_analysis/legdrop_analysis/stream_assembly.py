@@ -55,8 +55,13 @@ class Losses:
 class SampleSeries:
     """Good samples of one batch stream, in index order, with their stamps."""
 
-    def __init__(self, stream: BatchStream, capacity: int = 4096) -> None:
+    def __init__(self, stream: BatchStream, capacity: int = 4096, doubt_flags: int = 0) -> None:
         self.stream = stream
+        #: flag bits that cast doubt on the samples after one (the encoder's
+        #: unwrap flag: its wrap count may have slipped there); their stamps
+        #: are kept for :meth:`doubts`
+        self.doubt_flags = doubt_flags
+        self._doubts: deque[float] = deque(maxlen=FLAGGED_LOG_LENGTH)
         self.health = StreamHealth(stream)
         self._t = np.empty(capacity)
         self._v = np.empty(capacity)
@@ -73,6 +78,10 @@ class SampleSeries:
         if not len(table):
             return 0
         rows = table[fresh]
+        if self.doubt_flags:
+            doubt = (rows[:, FLAGS].astype(np.int64) & self.doubt_flags) != 0
+            if doubt.any():
+                self._doubts.extend(rows[doubt, STAMP].tolist())
         flagged = (rows[:, FLAGS].astype(np.int64) & self.stream.unusable_flags) != 0
         if flagged.any():
             self._flagged.extend(rows[flagged, STAMP].tolist())
@@ -142,6 +151,10 @@ class SampleSeries:
         i1 = int(np.searchsorted(t, t1, side="right"))
         return t[i0:i1].copy(), self.v[i0:i1].copy()
 
+    def doubts(self, t0: float, t1: float) -> np.ndarray:
+        """Stamps of the samples with a doubt flag in [t0, t1]."""
+        return np.array([s for s in self._doubts if t0 <= s <= t1])
+
     def losses(self, t0: float, t1: float) -> Losses:
         """Gaps that overlap [t0, t1] and flagged samples inside it."""
         gaps = [g for g in self.health.gap_log if g.stamp_after >= t0 and g.stamp_before <= t1]
@@ -157,3 +170,5 @@ class SampleSeries:
         self._start += cut
         while self._flagged and self._flagged[0] < t_keep:
             self._flagged.popleft()
+        while self._doubts and self._doubts[0] < t_keep:
+            self._doubts.popleft()
