@@ -95,6 +95,12 @@ class SensorTiming:
         """Take in the flight before ``contact``; the clock for the contact."""
         t0, t1 = self.flight_window(contact, s)
         if t1 > t0:
+            doubts = encoder.doubts(t0, t1)
+            if len(doubts):
+                # A read stall (its wrap count in doubt, its reads bunched at
+                # its end): the flight before it is the evidence, as a step
+                # of a pole pair would spoil the parabola the clock is read from.
+                t1 = float(doubts.min()) - 1e-9
             self.clock.observe(*_view(encoder, t0, t1))
         return self.clock.estimate(contact.t_start)
 
