@@ -251,3 +251,18 @@ def test_the_emulated_backend_reads_the_motion_on_the_given_time_base():
                                        emulated_time_offset_s=1e6))  # fmt: skip
     frame = int.from_bytes(later.read(), "big")
     assert as5311.decode(later.frame_format().word(frame)).counts == 2048
+
+
+@pytest.mark.parametrize("mode", [2, 3])
+def test_the_null_backend_answers_a_chip_at_rest_at_no_cost(mode):
+    spi = open_backend(BackendConfig(backend="null", spi_mode=mode))
+    fmt = spi.frame_format()
+    first = spi.read()
+    # mode 2 and 3: one leading high bit, then D11 .. parity, then low (docs/encoder.md)
+    assert int.from_bytes(first, "big") == (1 << 23) | (as5311.encode_word(0) << 5)
+    assert all(spi.read() == first for _ in range(100))
+    assert fmt.lead_ok(int.from_bytes(first, "big"))
+    magnitude = int.from_bytes(spi.read(magnitude=True), "big")
+    reading = as5311.decode(spi.frame_format(magnitude=True).word(magnitude), magnitude=True)
+    assert reading.valid and reading.magnitude is not None
+    spi.close()

@@ -12,7 +12,9 @@ for every backend:
   chip its 500 ns set-up time;
 - :class:`BitBangTransfer`: CSn, CLK and DO on GPIO lines through libgpiod
   (Python bindings ``gpiod``, v2 API), for a board without a free SPI bus;
-- :class:`legdrop_daq.encoder.emulator.EmulatedSpi`: the emulated chip.
+- :class:`legdrop_daq.encoder.emulator.EmulatedSpi`: the emulated chip;
+- :class:`legdrop_daq.encoder.emulator.NullTransfer` (``null``): a chip at
+  rest that costs nothing, to measure the sampler's own cost.
 
 The hardware edges are injectable (``ioctl``, ``request_lines``) so that tests
 replace only the ioctl call and the GPIO line request, and run the rest of
@@ -32,7 +34,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from legdrop_daq.encoder import as5311
-from legdrop_daq.encoder.emulator import EmulatedChip, EmulatedSpi, SineMotion
+from legdrop_daq.encoder.emulator import EmulatedChip, EmulatedSpi, NullTransfer, SineMotion
 
 __all__ = [
     "BACKENDS",
@@ -45,7 +47,7 @@ __all__ = [
     "open_backend",
 ]
 
-BACKENDS = ("spidev", "gpio", "emulated")
+BACKENDS = ("spidev", "gpio", "emulated", "null")
 
 
 class EncoderHardwareError(RuntimeError):
@@ -417,7 +419,7 @@ class BackendConfig:
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
-        if self.backend in ("spidev", "emulated"):
+        if self.backend in ("spidev", "emulated", "null"):
             _check_mode(self.spi_mode)
         if self.bus < 0 or self.device < 0:
             raise ValueError(f"bus and device must be >= 0, got {self.bus} and {self.device}")
@@ -443,6 +445,8 @@ def open_backend(
             seed=config.emulated_seed,
         )
         return EmulatedSpi(chip, config.spi_mode)
+    if config.backend == "null":
+        return NullTransfer(config.spi_mode)
     if config.backend == "gpio":
         return BitBangTransfer(
             config.gpio_chip,

@@ -27,6 +27,9 @@ Two ways in, the same chip behind both:
   (:mod:`legdrop_daq.encoder.backends`) as spidev in a given SPI mode, fast
   enough for 8 kHz: its frames are what :func:`spi_master_transfer` gives
   (tested bit for bit), built from :func:`legdrop_daq.encoder.as5311.sampled_bits`.
+
+:class:`NullTransfer` (backend ``null``) answers every read with one frame
+of a chip at rest and costs nothing: what the sampler costs by itself.
 """
 
 from __future__ import annotations
@@ -41,7 +44,14 @@ import numpy as np
 
 from legdrop_daq.encoder import as5311
 
-__all__ = ["ChipStatus", "EmulatedChip", "EmulatedSpi", "SineMotion", "spi_master_transfer"]
+__all__ = [
+    "ChipStatus",
+    "EmulatedChip",
+    "EmulatedSpi",
+    "NullTransfer",
+    "SineMotion",
+    "spi_master_transfer",
+]
 
 
 @dataclass(frozen=True)
@@ -337,3 +347,29 @@ class EmulatedSpi:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+class NullTransfer:
+    """A transfer that costs nothing: one valid frame of a chip at rest, every read.
+
+    For measuring the sampler's own cost per sample apart from the chip's
+    (bench/encoder_rate.py). The frames are the emulated chip's at
+    ``position_m`` in SPI ``mode``, made once when the transfer opens.
+    """
+
+    def __init__(self, mode: int = 2, position_m: float = 0.0, nbytes: int = 3) -> None:
+        spi = EmulatedSpi(EmulatedChip(lambda t: position_m, ready_after_s=0.0), mode, nbytes)
+        self.mode = mode
+        self.device = "null transfer (no chip)"
+        self._frames = {m: spi.read(magnitude=m) for m in (False, True)}
+        self._formats = {m: spi.frame_format(m) for m in (False, True)}
+        self._position = self._frames[False]
+
+    def frame_format(self, magnitude: bool = False) -> as5311.FrameFormat:
+        return self._formats[magnitude]
+
+    def read(self, magnitude: bool = False) -> bytes:
+        return self._frames[True] if magnitude else self._position
+
+    def close(self) -> None:
+        pass

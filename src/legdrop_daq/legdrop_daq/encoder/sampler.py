@@ -50,7 +50,14 @@ from legdrop_daq.contract import EncoderFlag
 from legdrop_daq.encoder import as5311
 from legdrop_daq.encoder.backends import BackendConfig, EncoderHardwareError, open_backend
 
-__all__ = ["SLOT_DTYPE", "Sampler", "SamplerConfig", "SamplerInfo"]
+__all__ = [
+    "SLOT_DTYPE",
+    "Sampler",
+    "SamplerConfig",
+    "SamplerInfo",
+    "absolute_sleeper",
+    "apply_realtime",
+]
 
 #: One sample in the ring.
 SLOT_DTYPE = np.dtype([("index", "<u8"), ("t_ns", "<i8"), ("frame", "<u4"), ("flags", "<u4")])
@@ -119,7 +126,7 @@ def _libc() -> Any:
     return ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
 
 
-def _sleeper() -> Any:
+def absolute_sleeper() -> Any:
     """sleep_until(t_ns) on CLOCK_MONOTONIC with an absolute deadline."""
     libc = _libc()
     nanosleep = libc.clock_nanosleep
@@ -134,7 +141,12 @@ def _sleeper() -> Any:
     return sleep_until
 
 
-def _realtime(config: SamplerConfig) -> list[str]:
+def apply_realtime(config: SamplerConfig) -> list[str]:
+    """This process's timer slack, CPU, priority and memory lock as ``config`` asks.
+
+    Returns a warning for each that is not permitted (the process goes on
+    without it). The benchmarks' bare loops use it too, to run as the sampler.
+    """
     warnings: list[str] = []
     libc = _libc()
     with contextlib.suppress(Exception):
@@ -191,13 +203,13 @@ def _sampler_main(config: SamplerConfig, shm_name: str, lock: Any, conn: Any) ->
 
 
 def _run(config: SamplerConfig, backend: Any, shm: Any, lock: Any, conn: Any) -> None:
-    warnings = _realtime(config)
+    warnings = apply_realtime(config)
     buf = shm.buf
     slots = config.ring_slots
     pack_slot = _SLOT.pack_into
     mono = time.monotonic_ns
     read = backend.read
-    sleep_until = _sleeper()
+    sleep_until = absolute_sleeper()
     parent = os.getppid()
 
     backend.read()  # the first read after opening may find the clock at the wrong level
