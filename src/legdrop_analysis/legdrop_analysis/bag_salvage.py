@@ -14,7 +14,7 @@ is still there:
   reads a database whose last pages are missing as far as it can.
 
 It offers the interface of :class:`legdrop_analysis.bag_input.BagReader`
-(contents, messages, deserialize), so the offline analysis feeds what it
+(contents, messages, runs, deserialize), so the offline analysis feeds what it
 yields through the same path. Messages come in file order.
 """
 
@@ -27,7 +27,14 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
-from legdrop_analysis.bag_input import BagContents, BagError, BagTopic, legdrop_topics
+from legdrop_analysis.bag_input import (
+    BagContents,
+    BagError,
+    BagTopic,
+    MessageRun,
+    legdrop_topics,
+    message_runs,
+)
 
 MAGIC = b"\x89MCAP0\r\n"
 _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x03, 0x04, 0x05, 0x06
@@ -207,6 +214,10 @@ class SalvageReader:
             topic = by_conn.get(id(conn))
             if topic is not None:
                 yield topic, stamp, raw
+
+    def runs(self, topics: list[BagTopic]) -> Iterator[MessageRun]:
+        """:meth:`messages` in runs, as :meth:`BagReader.runs` gives them."""
+        yield from message_runs(self.messages(topics), topics)
 
     def deserialize(self, raw: bytes, msgtype: str) -> Any:
         return self._store.deserialize_cdr(raw, msgtype)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import array
 import enum
 import functools
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -228,13 +229,21 @@ class BatchStream(TableLayout):
         self._explain(arr)
 
     def _looks_valid(self, arr: np.ndarray) -> bool:
-        if not np.isfinite(arr.sum(axis=0)).all():  # a NaN or inf anywhere
+        # Contiguous whole-array passes only (a sum over all, not per column:
+        # ten times faster); True only where _explain would find nothing.
+        if not math.isfinite(arr.sum()):  # a NaN or inf somewhere (or a huge value)
+            bad = ~np.isfinite(arr[:, VALUE])
+            if not bad.any() or (arr[bad, FLAGS] == 0).any():
+                return False
+            if not np.isfinite(arr[:, [INDEX, STAMP, FLAGS]]).all():
+                return False
+        index, flags = arr[:, INDEX], arr[:, FLAGS]
+        ints, bits = index.astype(np.int64), flags.astype(np.int64)
+        if not (np.array_equal(ints, index) and np.array_equal(bits, flags)):
             return False
-        whole = arr[:, ::3]  # index and flags columns
-        ints = whole.astype(np.int64)
-        if not (ints == whole).all() or ints.min() < 0 or ints.max() >= _INDEX_LIMIT:
+        if ints.min() < 0 or ints.max() >= _INDEX_LIMIT:
             return False
-        return not (ints[:, 1] & ~self.known_flags).any()
+        return not (bits & ~self.known_flags).any()  # negative flags have unknown bits too
 
     def _explain(self, arr: np.ndarray) -> None:
         """Raise the BatchError that says which row and column is wrong, if any."""
