@@ -3,8 +3,9 @@
 
 1. Writes a bag (mcap) of DROPS drops at 8 kHz + 1 kHz, each drop one free
    fall from 14 cm with one bounce, caught by a hand and held.
-2. Offline, in this process: the time to read and deserialise the bag with
-   rosbags alone (the baseline), then legdrop-analyze's whole analysis
+2. Offline, in this process (CPU times, best of --repeat): reading and
+   deserialising every message with rosbags alone (the baseline), the
+   analysis's own reading alone, then legdrop-analyze's whole analysis
    (offline.analyze_bags): samples per second and the factor over real time.
 3. Live: starts analysis_node as its own process, replays LIVE_S seconds of
    the bag into it over DDS at real time, and measures the node's CPU share
@@ -20,6 +21,7 @@ closed-form leg of tests/analytic_drops.py (one bounce per drop, a denser
 bag).
 
     .venv/bin/python bench/analyze_bag.py [--drops 100] [--live-s 20] [--source sim]
+                                          [--keep-bag DIR]  # reuse the bag next time
 
 Note the machine's load average (printed): the machine is shared.
 """
@@ -27,7 +29,9 @@ Note the machine's load average (printed): the machine is shared.
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -71,18 +75,48 @@ def build_bag(folder: Path, drops: int, source: str = "sim") -> tuple[Path, floa
     return path, data_s, len(encoder) + len(force)
 
 
+def reuse_bag(folder: Path, drops: int, source: str) -> tuple[Path, float, int]:
+    """The bag of ``folder`` if it was written for these arguments, else a new one."""
+    stamp = folder / "bench-args.json"
+    wanted = {"drops": drops, "source": source}
+    if stamp.exists() and json.loads(stamp.read_text()).get("args") == wanted:
+        saved = json.loads(stamp.read_text())
+        print(f"reusing the {drops}-drop bag in {folder}", flush=True)
+        return folder / "bench", saved["data_s"], saved["samples"]
+    print(f"writing a {drops}-drop bag ...", flush=True)
+    if (folder / "bench").exists():
+        shutil.rmtree(folder / "bench")
+    path, data_s, samples = build_bag(folder, drops, source)
+    stamp.write_text(json.dumps({"args": wanted, "data_s": data_s, "samples": samples}))
+    return path, data_s, samples
+
+
 def read_only(path: Path) -> float:
+    """CPU time to read and deserialise every message with rosbags alone."""
     from rosbags.highlevel import AnyReader
 
-    start = time.perf_counter()
+    start = time.process_time()
     with AnyReader([path]) as reader:
         for conn, _, raw in reader.messages():
             reader.deserialize(raw, conn.msgtype)
-    return time.perf_counter() - start
+    return time.process_time() - start
+
+
+def read_ours(path: Path) -> float:
+    """CPU time of the analysis's own reading: every message located, none analysed."""
+    from legdrop_analysis.bag_input import BagReader
+
+    start = time.process_time()
+    with BagReader(path) as reader:
+        for _ in reader.runs(reader.contents().topics):
+            pass
+    return time.process_time() - start
 
 
 def offline(path: Path, data_s: float, samples: int, repeat: int, alignment: str) -> None:
+    """Best-of-``repeat`` CPU times (a shared machine's other load costs wall time, not CPU)."""
     baseline = min(read_only(path) for _ in range(repeat))
+    ours = min(read_ours(path) for _ in range(repeat))
     times, cpu = [], []
     for _ in range(repeat):
         start, start_cpu = time.perf_counter(), time.process_time()
@@ -90,24 +124,28 @@ def offline(path: Path, data_s: float, samples: int, repeat: int, alignment: str
         times.append(time.perf_counter() - start)
         cpu.append(time.process_time() - start_cpu)
         assert not report.errors, report.errors
-    best, median = min(times), float(np.median(times))
+    best = min(cpu)
     contacts = len(report.drops)
     print(
         f"offline: {contacts} contacts, {samples} samples, {data_s:.1f} s of data,"
         f" force_alignment {alignment} ({load()})"
     )
     print(
-        f"  read + deserialise only (best of {repeat}): {baseline:.2f} s"
-        f" ({samples / baseline / 1e6:.2f} M samples/s)"
+        f"  rosbags alone, reading and deserialising every message (best of {repeat}):"
+        f" {baseline:.2f} s CPU ({data_s / baseline:.0f} x real time)"
     )
     print(
-        f"  whole analysis, best of {repeat}: {best:.2f} s ({samples / best / 1e6:.2f} M samples/s,"
-        f" {data_s / best:.0f} x real time; reading is {100 * baseline / best:.0f} %)"
+        f"  the analysis's reading alone (every message located, none analysed):"
+        f" {ours:.2f} s CPU ({data_s / ours:.0f} x real time)"
     )
-    print(f"  whole analysis, median: {median:.2f} s ({data_s / median:.0f} x real time)")
     print(
-        f"  CPU time of this process, best: {min(cpu):.2f} s ({data_s / min(cpu):.0f} x real time"
-        " on a core of its own)"
+        f"  whole analysis, best of {repeat}: {best:.2f} s CPU ({samples / best / 1e6:.2f} M"
+        f" samples/s, {data_s / best:.0f} x real time; its reading {100 * ours / best:.0f} %,"
+        f" rosbags alone would be {100 * baseline / best:.0f} % of it)"
+    )
+    print(
+        f"  wall time: best {min(times):.2f} s ({data_s / min(times):.0f} x real time),"
+        f" median {float(np.median(times)):.2f} s"
     )
 
 
@@ -251,10 +289,14 @@ def main() -> int:
         "--force-alignment", choices=["none", "fixed", "fit"], default="none",
         help="the analysis's force_alignment (README: the lag of the force stamps)",
     )  # fmt: skip
+    parser.add_argument(
+        "--keep-bag", type=Path, help="write the bag into this folder and keep it (or reuse it)"
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="legdrop-bench-") as tmp:
-        print(f"writing a {args.drops}-drop bag ...", flush=True)
-        path, data_s, samples = build_bag(Path(tmp), args.drops, args.source)
+        folder = args.keep_bag or Path(tmp)
+        folder.mkdir(parents=True, exist_ok=True)
+        path, data_s, samples = reuse_bag(folder, args.drops, args.source)
         offline(path, data_s, samples, args.repeat, args.force_alignment)
         if args.live_s > 0:
             live(path, args.live_s, args.force_alignment)

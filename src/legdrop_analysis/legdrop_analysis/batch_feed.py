@@ -282,7 +282,7 @@ class BenchFeed:
                 else i.data
                 for i in items
             ]
-            flat = np.concatenate(parts).reshape(-1, _WIDTH)
+            flat = (np.concatenate(parts) if len(parts) > 1 else parts[0]).reshape(-1, _WIDTH)
             try:
                 table = stream.check(flat)
             except BatchError:
