@@ -165,9 +165,9 @@ def run_bare(kind: str, seconds: float, spin_s: float, rt_priority: int, cpu: in
 
 
 def run_sampler_alone(backend: str, seconds: float, spin_s: float, rt_priority: int, cpu: int):
-    """The sampler process with ``backend`` for ``seconds`` after a second of start-up.
+    """The sampler process alone (no node) for ``seconds`` after a second of start-up.
 
-    Returns (CPU seconds, samples read, late samples) of the counted part.
+    Returns the counted part's figures, as :func:`bare_loop` does.
     """
     from legdrop_daq.encoder.backends import BackendConfig
     from legdrop_daq.encoder.sampler import Sampler, SamplerConfig
@@ -176,21 +176,30 @@ def run_sampler_alone(backend: str, seconds: float, spin_s: float, rt_priority: 
         backend=BackendConfig(backend=backend), rate_hz=RATE_HZ, spin_s=spin_s,
         rt_priority=rt_priority, cpu=cpu,
     ))  # fmt: skip
+    drained = []
     try:
         time.sleep(1.0)
         sampler.drain()
         cpu0 = sampler.cpu_seconds()
-        n = late = 0
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             time.sleep(0.01)
-            slots = sampler.drain()
-            n += len(slots)
-            late += int(np.count_nonzero(slots["flags"] & 64))
+            drained.append(sampler.drain())
         cpu_s = sampler.cpu_seconds() - cpu0
     finally:
         sampler.close()
-    return cpu_s, n, late
+    slots = np.concatenate(drained)
+    index = slots["index"].astype(np.int64)
+    info = sampler.info
+    expected = int(index[-1] - index[0] + 1) if len(index) else 0
+    return {
+        "late": int(np.count_nonzero(slots["flags"] & 64)) + expected - len(slots),
+        "expected": expected,
+        "samples": len(slots),
+        "lateness_us": (slots["t_ns"] - (info.t0_ns + index * info.period_ns)) / 1e3,
+        "cpu_s": cpu_s,
+        "warnings": list(info.warnings),
+    }
 
 
 def run_cost(args) -> None:
@@ -214,10 +223,10 @@ def run_cost(args) -> None:
                 count[name] += r["expected"]
                 late[name] += r["late"]
             else:
-                c, n, k = run_sampler_alone(backend, args.cost_s, spin_s, 0, args.cpu)
-                cpu[name] += c
-                count[name] += n
-                late[name] += k
+                r = run_sampler_alone(backend, args.cost_s, spin_s, 0, args.cpu)
+                cpu[name] += r["cpu_s"]
+                count[name] += r["samples"]
+                late[name] += r["late"]
     per = {name: 1e6 * cpu[name] / max(1, count[name]) for name in cpu}
     print(f"1. the sampler's own cost at 8 kHz, normal priority, cpu {args.cpu},"
           f" {args.cost_rounds} rounds of {args.cost_s:g} s each ({load()}):")  # fmt: skip
@@ -300,19 +309,33 @@ def run_sampler(args, make_subscriber, seconds: float, rt_priority: int, tally: 
 
 def run_lateness(args, make_subscriber, rt_priority: int) -> None:
     """Item 2: the bare busy-wait loop and the sampler, in alternating rounds."""
-    bare, sampler = Tally(), Tally()
+    bare, sleeping, alone, sampler = Tally(), Tally(), Tally(), Tally()
     device = ""
     for _ in range(args.rounds):
         r = run_bare("spin", args.chunk_s, 0.0, rt_priority, args.cpu)
         bare.add(r["late"], r["expected"], r["lateness_us"], {"bare loop": r["cpu_s"]})
+        r = run_bare("sleep", args.chunk_s, args.spin_s, rt_priority, args.cpu)
+        sleeping.add(r["late"], r["expected"], r["lateness_us"], {"bare loop": r["cpu_s"]})
+        r = run_sampler_alone(args.backend, args.chunk_s, args.spin_s, rt_priority, args.cpu)
+        alone.add(r["late"], r["expected"], r["lateness_us"], {"sampler": r["cpu_s"]})
         device = run_sampler(args, make_subscriber, args.chunk_s, rt_priority, sampler)
     print(f"2. lateness against the bare loop, rt_priority {rt_priority}, cpu {args.cpu},"
           f" {args.rounds} rounds of {args.chunk_s:g} s each ({load()}):")  # fmt: skip
+    spin = f"spin_s {args.spin_s * 1e6:g} us"
     bare.print("  bare busy-wait loop")
-    sampler.print(f"  sampler in encoder_node ({device}, spin {args.spin_s * 1e6:g} us)")
-    ratio = sampler.fraction / bare.fraction if bare.fraction else float("inf")
-    print(f"  late: sampler {100 * sampler.fraction:.3f} %, bare loop {100 * bare.fraction:.3f} %,"
-          f" ratio {ratio:.2f} (target <= 1.5)")  # fmt: skip
+    sleeping.print(f"  bare loop that waits as the sampler does ({spin})")
+    alone.print(f"  sampler process alone ({device}, {spin})")
+    sampler.print(f"  sampler in encoder_node, publishing to a subscriber ({device}, {spin})")
+
+    def ratio(a: Tally, b: Tally) -> str:
+        return f"{a.fraction / b.fraction:.2f}" if b.fraction else "inf"
+
+    print(f"  late: sampler in the node {100 * sampler.fraction:.3f} %, alone"
+          f" {100 * alone.fraction:.3f} %; bare busy-wait {100 * bare.fraction:.3f} %,"
+          f" bare sleep-and-spin {100 * sleeping.fraction:.3f} %")  # fmt: skip
+    print(f"  ratio to the bare busy-wait loop: node {ratio(sampler, bare)}, alone"
+          f" {ratio(alone, bare)} (target <= 1.5); to the bare sleep-and-spin loop:"
+          f" node {ratio(sampler, sleeping)}, alone {ratio(alone, sleeping)}")  # fmt: skip
 
 
 def run_naive(args, make_subscriber) -> None:
