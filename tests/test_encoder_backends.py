@@ -8,6 +8,7 @@ import os
 import time
 
 import gpiod
+import numpy as np
 import pytest
 from gpiod.line import Direction, Value
 
@@ -266,3 +267,18 @@ def test_the_null_backend_answers_a_chip_at_rest_at_no_cost(mode):
     reading = as5311.decode(spi.frame_format(magnitude=True).word(magnitude), magnitude=True)
     assert reading.valid and reading.magnitude is not None
     spi.close()
+
+
+def test_a_trajectory_is_interpolated_linearly_and_held_at_its_ends():
+    from legdrop_daq.encoder.emulator import TrajectoryMotion
+
+    rng = np.random.default_rng(5)
+    t = np.arange(0.0, 2.0, 1 / 50_000)  # a steady rate, as write_trajectory samples
+    y = 0.01 * np.sin(7.0 * t) + 1e-4 * rng.normal(size=len(t))
+    uneven = np.sort(rng.uniform(0.0, 2.0, 5000))
+    for ts, ys in ((t, y), (uneven, np.cos(uneven))):
+        motion = TrajectoryMotion(ts, ys, start_s=100.0)
+        for when in np.concatenate([rng.uniform(99.0, 103.0, 2000), [100.0, 100.0 + ts[-1]]]):
+            # within 1e-12 m (a count is 4.9e-7 m): the same line, rounded differently
+            assert motion(when) == pytest.approx(np.interp(when - 100.0, ts, ys), abs=1e-12)
+        assert motion(50.0) == ys[0] and motion(200.0) == ys[-1]

@@ -103,6 +103,12 @@ class TrajectoryMotion:
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y)) and np.all(np.diff(t) > 0)):
             raise ValueError("a trajectory needs finite values and strictly increasing t_s")
         self.t_s, self.position_m, self.start_s = t, y, float(start_s)
+        # Sampled at a steady rate (as write_trajectory does): the sample
+        # index is arithmetic, ten times faster than np.interp's search.
+        step = (t[-1] - t[0]) / (len(t) - 1)
+        self._step = step if np.allclose(np.diff(t), step, rtol=1e-9, atol=0.0) else 0.0
+        self._values = y.tolist() if self._step else []
+        self._origin = float(start_s) + float(t[0])
 
     @classmethod
     def from_file(cls, path: str, start_s: float = 0.0) -> TrajectoryMotion:
@@ -114,7 +120,16 @@ class TrajectoryMotion:
             raise ValueError(f"emulated trajectory {path}: {exc}") from None
 
     def __call__(self, t: float) -> float:
-        return float(np.interp(t - self.start_s, self.t_s, self.position_m))
+        if not self._step:
+            return float(np.interp(t - self.start_s, self.t_s, self.position_m))
+        x = (t - self._origin) / self._step
+        values = self._values
+        if x <= 0.0:
+            return values[0]
+        i = int(x)
+        if i >= len(values) - 1:
+            return values[-1]
+        return values[i] + (values[i + 1] - values[i]) * (x - i)
 
     def max_speed_mps(self) -> float:
         return float(np.max(np.abs(np.diff(self.position_m) / np.diff(self.t_s))))
@@ -323,6 +338,9 @@ class EmulatedSpi:
         self._maps = {
             m: as5311.sampled_bits(m, 8 * nbytes) for m in (mode, as5311.magnitude_mode(mode))
         }
+        # Without bit errors a frame is a fixed map of the word's bits: two
+        # tables of 512 (the word's upper and lower nine bits) per mode.
+        self._tables = {m: _frame_tables(seen) for m, seen in self._maps.items()}
 
     def frame_format(self, magnitude: bool = False) -> as5311.FrameFormat:
         mode = as5311.magnitude_mode(self.mode) if magnitude else self.mode
@@ -331,7 +349,11 @@ class EmulatedSpi:
     def read(self, magnitude: bool = False) -> bytes:
         mode = as5311.magnitude_mode(self.mode) if magnitude else self.mode
         t = self.chip.clock()
-        bits = self.chip._sent_bits(self.chip.word_at(t, magnitude=magnitude))
+        word = self.chip.word_at(t, magnitude=magnitude)
+        if self.chip.bit_error_rate <= 0.0:
+            lead, high, low = self._tables[mode]
+            return (lead | high[word >> 9] | low[word & 0x1FF]).to_bytes(self.nbytes, "big")
+        bits = self.chip._sent_bits(word)
         frame = 0
         n = len(bits)
         for seen in self._maps[mode]:
@@ -347,6 +369,38 @@ class EmulatedSpi:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+def _frame_tables(seen: tuple[int, ...]) -> tuple[int, list[int], list[int]]:
+    """The frame of a word, as (leading bits, table of the upper nine bits, of the lower nine).
+
+    ``seen`` is :func:`legdrop_daq.encoder.as5311.sampled_bits` of the mode:
+    frame bit p (MSB first) is the lead's high level, word bit k, or low.
+    """
+    n = len(seen)
+    lead = 0
+    place: dict[int, list[int]] = {}  # word bit k (1 = D11 first) -> frame bit positions
+    for p, k in enumerate(seen):
+        shift = n - 1 - p
+        if k == as5311.LEAD:
+            lead |= 1 << shift
+        elif k <= as5311.WORD_BITS:
+            place.setdefault(k, []).append(shift)
+
+    def table(ks: range) -> list[int]:
+        # ks: the word bits, most significant first, that index the table
+        out = []
+        for value in range(1 << len(ks)):
+            frame = 0
+            for i, k in enumerate(ks):
+                if value >> (len(ks) - 1 - i) & 1:
+                    for shift in place.get(k, ()):
+                        frame |= 1 << shift
+            out.append(frame)
+        return out
+
+    half = as5311.WORD_BITS // 2
+    return lead, table(range(1, half + 1)), table(range(half + 1, as5311.WORD_BITS + 1))
 
 
 class NullTransfer:
