@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from analytic_drops import Leg, Sensors, batches, drop_sequence, sample
 from bag_tools import typestore
 
@@ -26,7 +27,11 @@ HYDRAULIC = Condition(setup="hydraulic", drop="free", mass_kg=0.408, height_m=0.
 SPRING = Condition(setup="spring_only", drop="free", mass_kg=0.408, height_m=0.14)
 
 
-def write_awkward_bag(path):
+def write_awkward_bag(path, serialiser: str = "rosbags"):
+    """The awkward bag; its batches serialised by rosbags or by rclpy (as
+    legdrop-record stores what arrives: rclpy leaves its padding bytes as it
+    finds them)."""
+    from rclpy.serialization import serialize_message
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     store = typestore()
@@ -70,13 +75,17 @@ def write_awkward_bag(path):
                 if not switched and part[-1, 1] > half:
                     condition(t - 1 + shift, SPRING)
                     switched = True
-                msg = stream.to_rosbags(part, store)
+                ros = serialiser == "rclpy"
+                msg = stream.to_rclpy(part) if ros else stream.to_rosbags(part, store)
                 if i % 211 == 17:  # a layout the contract refuses
                     msg.layout.dim[1].label = "a,b,c,d"
                 elif i % 307 == 29:  # a value the contract refuses, in a good layout
-                    msg.data = msg.data.copy()
+                    msg.data = msg.data if ros else msg.data.copy()
                     msg.data[3] = 0.5  # flags must be whole
-                raw = store.serialize_cdr(msg, "std_msgs/msg/Float64MultiArray")
+                if ros:
+                    raw = serialize_message(msg)
+                else:
+                    raw = store.serialize_cdr(msg, "std_msgs/msg/Float64MultiArray")
                 writer.write(conns[name], t + shift, raw)
     return path
 
@@ -110,13 +119,26 @@ def same(a, b) -> bool:
     return a == b
 
 
-def test_a_bag_fed_by_chunks_gives_what_it_gives_fed_by_messages(tmp_path):
-    path = write_awkward_bag(tmp_path / "awkward")
+@pytest.mark.parametrize("serialiser", ["rosbags", "rclpy"])
+def test_a_bag_fed_by_chunks_gives_what_it_gives_fed_by_messages(tmp_path, serialiser):
+    path = write_awkward_bag(tmp_path / "awkward", serialiser)
     with BagReader(path) as reader:
         topics = reader.contents().topics
         assert reader._mcap_chunks(topics) is not None
         one, expected = by_message(reader, topics)
-        other, got = by_run(reader, topics)
+        slow = []
+        add_batch = BenchFeed.add_batch
+
+        def counted(self, *args):
+            slow.append(args[0])
+            return add_batch(self, *args)
+
+        BenchFeed.add_batch = counted
+        try:
+            other, got = by_run(reader, topics)
+        finally:
+            BenchFeed.add_batch = add_batch
+        batches = sum(t.count for t in topics if t.role != "condition")
     assert len(expected) >= 16  # 4 drops with a bounce each, twice
     assert {r.figures["setup"] for r in expected} == {"hydraulic", "spring_only"}
     assert len(got) == len(expected)
@@ -125,6 +147,8 @@ def test_a_bag_fed_by_chunks_gives_what_it_gives_fed_by_messages(tmp_path):
         assert dx.keys() == dy.keys()
         assert all(same(dx[k], dy[k]) for k in dx), [k for k in dx if not same(dx[k], dy[k])]
     assert other.bad == one.bad and one.bad  # the same bad batches, with the same reasons
+    # all but the first of each layout and the refused layouts came through in whole arrays
+    assert len(slow) < 0.05 * batches
     for series in ("encoder", "force"):
         h1 = getattr(one.analyser, series).health
         h2 = getattr(other.analyser, series).health

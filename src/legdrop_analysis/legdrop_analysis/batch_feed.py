@@ -9,11 +9,12 @@ that conditions and resets fall exactly where they fall live.
 
 Decoding: the first batch of each byte length is deserialised by rosbags
 and its layout checked; if the contract accepts that layout, its CDR bytes
-before the data are remembered, and a later batch of the same length whose
-bytes before the data are identical has the same layout, so its data is
-read straight from its bytes. Anything else is deserialised by rosbags and
-decided by the contract's :meth:`BatchStream.from_msg`. Every gathered
-table then goes through the contract's value checks
+before the data are remembered (:class:`legdrop_daq.contract.CdrBatches`),
+and a later batch of the same length whose bytes before the data are
+identical has the same layout, so its data is read straight from its bytes.
+Anything else is deserialised by rosbags and decided by the contract's
+:meth:`BatchStream.from_msg`. Every gathered table then goes through the
+contract's value checks
 (:meth:`BatchStream.check`); if it fails, each of its batches is decided by
 ``from_msg`` on its own, so the contract names the bad one.
 
@@ -41,6 +42,7 @@ from legdrop_daq.contract import (
     SAMPLE_LABEL,
     BatchError,
     BatchStream,
+    CdrBatches,
     ConditionError,
     parse_condition,
 )
@@ -69,7 +71,8 @@ class BenchFeed:
         self.gathered: dict[str, list[Any]] = {"encoder": [], "force": []}
         self.last: dict[str, tuple[float, float]] = {}  # stream -> (last index, last stamp)
         self.topics: dict[str, tuple[str, str]] = {}  # stream -> (topic, msgtype)
-        self._headers: dict[tuple[str, int], bytes | None] = {}
+        # per stream: the leading bytes of each byte length's known-good layout
+        self.cdr = {role: CdrBatches(stream, bytes) for role, stream in _STREAMS.items()}
 
     def bad_message(self, topic: str, reason: str) -> None:
         entry = self.bad.setdefault(topic, [0, reason])
@@ -92,21 +95,16 @@ class BenchFeed:
 
     def _item(self, role: str, raw: bytes, msgtype: str) -> Any:
         """The data bytes of a batch of known-good layout, else the message."""
-        key = (role, len(raw))
-        header = self._headers.get(key, b"")
-        if header and raw[: len(header)] == header:
-            return _Known(header, raw[len(header) :])
-        msg = self.deserialize(raw, msgtype)
-        if key not in self._headers:
-            self._headers[key] = None
-            if _layout_ok(_STREAMS[role], msg):
-                size = 8 * msg.data.size
-                head = len(raw) - size
-                payload = raw[head:]
-                if head > 0 and np.array_equal(np.frombuffer(payload, "<f8"), msg.data):
-                    self._headers[key] = bytes(raw[:head])
-                    return _Known(self._headers[key], payload)
-        return msg
+        cdr = self.cdr[role]
+        head = cdr.header(raw)
+        if not head:
+            msg = self.deserialize(raw, msgtype)
+            if not _layout_ok(_STREAMS[role], msg):
+                return msg
+            head = cdr.learn(raw, msg.data)
+            if not head:
+                return msg
+        return _Known(cdr.headers[len(raw)], raw[head:])
 
     def add_batch(self, role: str, topic: str, msgtype: str, raw: bytes) -> list[DropResult]:
         self.topics[role] = (topic, msgtype)
@@ -140,7 +138,7 @@ class BenchFeed:
         """
         results: list[DropResult] = []
         role_of = roles[run.topic[pick]]
-        fast, learned = self._known(run, pick, role_of), len(self._headers)
+        fast, learned = self._known(run, pick, role_of), self._learned()
         pos, n = 0, len(pick)
         while pos < n:
             slow = np.flatnonzero(~fast[pos:])
@@ -158,11 +156,14 @@ class BenchFeed:
                         results += self.add_batch(topic.role, topic.topic, msgtype, run.raw(i))
                     except Exception as exc:
                         self.bad_message(topic.topic, f"cannot deserialise: {_one_line(exc)}")
-                if len(self._headers) != learned:  # a new layout: the rest may be known now
+                if self._learned() != learned:  # a new layout: the rest may be known now
                     fast[stop + 1 :] = self._known(run, pick[stop + 1 :], role_of[stop + 1 :])
-                    learned = len(self._headers)
+                    learned = self._learned()
             pos = stop + 1
         return results
+
+    def _learned(self) -> int:
+        return sum(len(c.headers) for c in self.cdr.values())
 
     def _known(self, run: MessageRun, pick: np.ndarray, role_of: np.ndarray) -> np.ndarray:
         """Which of the messages are batches whose bytes before the data are a known layout's."""
@@ -174,13 +175,16 @@ class BenchFeed:
         for role_code, role in enumerate(("encoder", "force")):
             of_role = role_of == role_code
             for length in np.unique(lengths[of_role]).tolist():
-                header = self._headers.get((role, length))
+                cdr = self.cdr[role]
+                header = cdr.headers.get(length)
                 if not header:
                     continue
                 sel = np.flatnonzero(of_role & (lengths == length))
                 starts = run.start[pick[sel]]
                 heads = buffer[starts[:, None] + np.arange(len(header))]
-                known[sel] = (heads == np.frombuffer(header, dtype=np.uint8)).all(axis=1)
+                mask = np.frombuffer(cdr.masks[length], dtype=np.uint8)
+                expected = np.frombuffer(header, dtype=np.uint8) & mask
+                known[sel] = ((heads & mask) == expected).all(axis=1)  # padding may differ
         return known
 
     def _add_known(
@@ -197,9 +201,9 @@ class BenchFeed:
             topic = run.topics[int(run.topic[pick[sel[0]]])]
             self.topics[role] = (topic.topic, topic.connection.msgtype)
             start, stop = run.start[pick[sel]], run.stop[pick[sel]]
+            headers = self.cdr[role].headers
             data_start = start + np.array(
-                [len(self._headers[(role, n)] or b"") for n in (stop - start).tolist()],
-                dtype=np.int64,
+                [len(headers[n] or b"") for n in (stop - start).tolist()], dtype=np.int64
             )
             joined = b"".join(
                 [view[a:b] for a, b in zip(data_start.tolist(), stop.tolist(), strict=True)]

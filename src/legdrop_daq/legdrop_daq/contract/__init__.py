@@ -6,12 +6,14 @@ acquisition nodes (legdrop_daq), the simulator (legdrop_sim) and the analysis
 (legdrop_analysis), live over DDS and offline over rosbag2 files.
 
 One module per job: :mod:`.names` (topic and joint names), :mod:`.qos`,
-:mod:`.flags`, :mod:`.tables` (batches and the work loop), :mod:`.topics`
-(each topic's type and QoS), :mod:`.condition` and :mod:`.errors`; this
+:mod:`.flags`, :mod:`.tables` (batches and the work loop), :mod:`.cdr`
+(batches from their serialised bytes), :mod:`.topics` (each topic's type
+and QoS), :mod:`.condition` and :mod:`.errors`; this
 package re-exports them all. Nothing here imports rclpy or rosbags at import
 time, so the numerical cores and their tests use it without a ROS runtime.
 """
 
+from legdrop_daq.contract.cdr import CdrBatches
 from legdrop_daq.contract.condition import DROP_MODES, Condition, parse_condition
 from legdrop_daq.contract.errors import BatchError, ConditionError, ContractError
 from legdrop_daq.contract.flags import EncoderFlag, ForceFlag
@@ -79,6 +81,7 @@ __all__ = [
     "WORK_LOOP_TOPIC",
     "BatchError",
     "BatchStream",
+    "CdrBatches",
     "Condition",
     "ConditionError",
     "ContractError",
