@@ -142,7 +142,13 @@ def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_n
         player.play(executor)  # the replay loops: stamps jump back
         deadline = time.monotonic() + 30
         # (each work loop follows its drop message: wait for the loops too)
-        while time.monotonic() < deadline and (len(drops) < 8 or len(loops) < 8 or not diagnostics):
+        while time.monotonic() < deadline and (len(drops) < 8 or len(loops) < 8):
+            executor.spin_once(timeout_sec=0.05)
+        # and for a report that counts the reset (the node reports once a
+        # second of replay time; the drops can come before such a report)
+        while time.monotonic() < deadline and not (
+            diagnostics and values_of(diagnostics[-1].status[0])["resets"] == "1"
+        ):
             executor.spin_once(timeout_sec=0.05)
     finally:
         executor.remove_node(feeder)

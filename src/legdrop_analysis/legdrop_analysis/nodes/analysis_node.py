@@ -44,6 +44,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray, String
 
@@ -69,6 +70,7 @@ from legdrop_daq.contract import (
     WORK_LOOP_TOPIC,
     BatchError,
     BatchStream,
+    CdrBatches,
     ConditionError,
     parse_condition,
     rclpy_qos,
@@ -176,6 +178,10 @@ def drop_status(result: DropResult, extra: dict[str, Any] | None = None) -> Diag
     return status
 
 
+def _deserialize_batch(raw: bytes) -> Float64MultiArray:
+    return deserialize_message(raw, Float64MultiArray)
+
+
 class AnalysisNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("analysis_node", **kwargs)
@@ -194,10 +200,13 @@ class AnalysisNode(Node):
         self._last_data = 0.0
         self._last_latency: float | None = None
         qos = rclpy_qos(BATCH_QOS)
+        # The batches' bytes, decoded by the contract without building messages
+        self._decoders = {s.name: CdrBatches(s, _deserialize_batch) for s in (ENCODER, FORCE)}
         for stream in (ENCODER, FORCE):
             self.create_subscription(
-                Float64MultiArray, stream.topic, lambda m, s=stream: self._on_batch(s, m), qos
-            )
+                Float64MultiArray, stream.topic, lambda m, s=stream: self._on_batch(s, m), qos,
+                raw=True,
+            )  # fmt: skip
         self.create_subscription(
             String, CONDITION_TOPIC, self._on_condition, rclpy_qos(CONDITION_QOS)
         )
@@ -257,9 +266,9 @@ class AnalysisNode(Node):
         self.analyser.set_condition(condition)
         self.get_logger().info(f"condition: {condition.to_json()}")
 
-    def _on_batch(self, stream: BatchStream, msg: Float64MultiArray) -> None:
+    def _on_batch(self, stream: BatchStream, raw: bytes) -> None:
         try:
-            table = stream.from_msg(msg)
+            table = self._decoders[stream.name].decode(raw)
         except BatchError as exc:
             series = self.analyser.encoder if stream is ENCODER else self.analyser.force
             series.health.reject(exc)

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray, String
 
@@ -44,6 +45,7 @@ from legdrop_daq.contract import (
     FORCE,
     BatchError,
     BatchStream,
+    CdrBatches,
     ConditionError,
     parse_condition,
     rclpy_qos,
@@ -85,12 +87,18 @@ class StreamMonitorNode(Node):
         self._start = time.monotonic()
         self._last_data = 0.0
         qos = rclpy_qos(BATCH_QOS)
+        # The batches' bytes, decoded by the contract without building messages
+        self._decoders = {
+            name: CdrBatches(stream, lambda raw: deserialize_message(raw, Float64MultiArray))
+            for name, stream in _STREAMS.items()
+        }
         for stream in _STREAMS.values():
             self.create_subscription(
                 Float64MultiArray,
                 stream.topic,
                 lambda msg, stream=stream: self._on_batch(stream, msg),
                 qos,
+                raw=True,
             )
         self.create_subscription(
             String, CONDITION_TOPIC, self._on_condition, rclpy_qos(CONDITION_QOS)
@@ -101,10 +109,10 @@ class StreamMonitorNode(Node):
         self.create_timer(report_period_s, self._report)
         self.create_timer(0.05, self._check_end)
 
-    def _on_batch(self, stream: BatchStream, msg: Float64MultiArray) -> None:
+    def _on_batch(self, stream: BatchStream, raw: bytes) -> None:
         health = self.health[stream.name]
         try:
-            table = stream.from_msg(msg)
+            table = self._decoders[stream.name].decode(raw)
         except BatchError as exc:
             health.reject(exc)
             self.get_logger().error(f"rejected a batch: {exc}")
