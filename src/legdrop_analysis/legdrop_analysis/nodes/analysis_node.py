@@ -371,7 +371,7 @@ class AnalysisNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(AnalysisNode, args, prog="analysis_node")
+    return run_node(AnalysisNode, args, prog="analysis_node", events_executor=True)
 
 
 if __name__ == "__main__":

@@ -184,7 +184,7 @@ class StreamMonitorNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(StreamMonitorNode, args, prog="stream_monitor_node")
+    return run_node(StreamMonitorNode, args, prog="stream_monitor_node", events_executor=True)
 
 
 if __name__ == "__main__":

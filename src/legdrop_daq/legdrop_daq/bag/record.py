@@ -175,6 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         argv,
         prog="legdrop-record",
         startup_errors=(ValueError, BagError),
+        events_executor=True,
     )
 
 

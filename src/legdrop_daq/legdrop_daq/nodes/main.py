@@ -21,6 +21,14 @@ from typing import Any
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.task import Future
+
+try:  # rclpy's executor in C++
+    from rclpy.experimental import EventsExecutor
+except ImportError:  # an rclpy without it
+    EventsExecutor = SingleThreadedExecutor
+
+_STEP_S = 0.2
 
 
 def run_node(
@@ -29,11 +37,16 @@ def run_node(
     *,
     prog: str,
     startup_errors: tuple[type[BaseException], ...] = (ValueError,),
+    events_executor: bool = False,
 ) -> int:
     """Run the node that ``make_node()`` builds; the process exit status.
 
     A parameter of the wrong type (rclpy's ParameterException) is always a
-    start-up error.
+    start-up error. ``events_executor``: for a node whose work comes by
+    subscription (the analysis, the monitor, the recorder), rclpy's C++
+    EventsExecutor, a third of the CPU per message of the Python one; its
+    timers fire up to 0.1 s late on a loaded machine, so nodes that acquire
+    on timers keep the SingleThreadedExecutor.
     """
     startup_errors = (*startup_errors, ParameterException)
     rclpy.init(args=args)
@@ -45,14 +58,15 @@ def run_node(
         except startup_errors as exc:
             print(f"{prog}: {exc}", file=sys.stderr)
             return 2
-        executor = SingleThreadedExecutor()
+        executor = EventsExecutor() if events_executor else SingleThreadedExecutor()
         executor.add_node(node)
-        finished = getattr(node, "finished", None)
+        finished = getattr(node, "finished", None) or Future()
         try:
-            if finished is None:
-                executor.spin()
-            else:
-                executor.spin_until_future_complete(finished)
+            # In short steps: rclpy 7.1's EventsExecutor, left in spin() or
+            # in spin_until_future_complete() without a timeout, never sees
+            # Ctrl-C or SIGTERM (the other executor does not mind).
+            while not finished.done():
+                executor.spin_until_future_complete(finished, timeout_sec=_STEP_S)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
