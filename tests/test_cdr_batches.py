@@ -91,3 +91,22 @@ def test_another_layout_of_the_same_length_is_decided_by_the_contract():
     assert len(raw) in decoder.headers and not decoder.header(raw)
     with pytest.raises(BatchError, match="columns are labelled"):
         decoder.decode(raw)
+
+
+@pytest.mark.parametrize("stream", [ENCODER, FORCE])
+def test_encoded_batches_are_messages_rclpy_reads_back_as_the_table(stream):
+    encoder = CdrBatches(
+        stream,
+        lambda raw: deserialize_message(raw, Float64MultiArray),
+        lambda table: serialize_message(stream.to_rclpy(table)),
+    )
+    for k, n in enumerate([80, 80, 3, 80, 0, 10]):
+        table = batch(n, first=100 * k, stream=stream)
+        raw = encoder.encode(table)
+        back = deserialize_message(raw, Float64MultiArray)  # rclpy's own reading
+        assert np.array_equal(stream.from_msg(back), table)
+        assert len(raw) == len(rclpy_bytes(stream, table))
+    bad = batch(5, stream=stream)
+    bad[2, 0] = 2.5  # not a whole index
+    with pytest.raises(BatchError, match="whole-number"):
+        encoder.encode(bad)

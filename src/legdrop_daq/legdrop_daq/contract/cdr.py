@@ -14,6 +14,10 @@ same, accepted layout: its data is read from its bytes and goes through the
 contract's value checks (:meth:`BatchStream.check`). Anything else is
 deserialised and decided by ``from_msg``, as before. The table is the same
 either way.
+
+:meth:`CdrBatches.encode` is the other way, for a publisher: the bytes of a
+batch of N rows are the bytes before the data of one serialised batch of N
+rows (the caller's ``serialize``, done once per N) and the table's values.
 """
 
 from __future__ import annotations
@@ -35,9 +39,16 @@ class CdrBatches:
     :meth:`decode` raises the contract's :class:`BatchError` for a bad batch.
     """
 
-    def __init__(self, stream: BatchStream, deserialize: Callable[[bytes], Any]) -> None:
+    def __init__(
+        self,
+        stream: BatchStream,
+        deserialize: Callable[[bytes], Any],
+        serialize: Callable[[np.ndarray], bytes] | None = None,
+    ) -> None:
         self.stream = stream
         self.deserialize = deserialize
+        self.serialize = serialize
+        self._leads: dict[int, bytes] = {}  # rows -> the bytes before the data
         #: byte length -> the bytes before the data of an accepted batch of
         #: that length, or None when one of that length had another layout
         self.headers: dict[int, bytes | None] = {}
@@ -85,6 +96,21 @@ class CdrBatches:
         table = self.stream.from_msg(self.deserialize(bytes(raw)))
         self.learn(raw, table)
         return table
+
+    def encode(self, table: Any) -> bytes:
+        """The CDR bytes of one batch (checked by the contract; ``serialize``,
+        given to the constructor, makes the leading bytes once per row count)."""
+        arr = self.stream.check(table)
+        lead = self._leads.get(len(arr))
+        if lead is None:
+            if self.serialize is None:
+                raise TypeError("CdrBatches.encode needs the serialize callable")
+            raw = self.serialize(arr)
+            head = len(raw) - arr.size * 8
+            if head <= 0 or raw[head:] != np.ascontiguousarray(arr, dtype="<f8").tobytes():
+                raise ValueError("the serialised batch does not end with its data")
+            lead = self._leads[len(arr)] = bytes(raw[:head])
+        return lead + np.ascontiguousarray(arr, dtype="<f8").tobytes()
 
 
 def padding_mask(header: bytes) -> bytes | None:

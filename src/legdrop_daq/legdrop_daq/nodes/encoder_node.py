@@ -9,7 +9,7 @@ and unwraps the reads (:mod:`legdrop_daq.encoder.stream`) and publishes
 - legdrop/encoder/samples: every sample, in batches (index, stamp_s,
   position_m, flags);
 - legdrop/encoder/joint_state: the latest position and a velocity over the
-  last batch, at dashboard_rate_hz (0 = off);
+  last batch, at dashboard_rate_hz (at most once a batch; 0 = off);
 - /diagnostics, once a second: achieved rate, late fraction, jitter, lost
   samples, parity errors, status flags, unwrap jumps, magnitude and the
   magnet's state (OK / WARN / ERROR);
@@ -40,6 +40,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
@@ -57,6 +58,7 @@ from legdrop_daq.contract import (
     SLIDER_JOINT,
     STAMP,
     VALUE,
+    CdrBatches,
     rclpy_qos,
 )
 from legdrop_daq.encoder import as5311
@@ -108,7 +110,11 @@ class EncoderNode(Node):
             raise ValueError(f"parameter direction must be 1 or -1, got {direction}")
         self.joint_name = self.declare_parameter("joint_name", SLIDER_JOINT).value
         dashboard_rate_hz = declare_float(
-            self, "dashboard_rate_hz", 100.0, "joint_state rate; 0 = off", minimum=0.0
+            self,
+            "dashboard_rate_hz",
+            100.0,
+            "joint_state rate, at most one per batch; 0 = off",
+            minimum=0.0,
         )
         rt_priority = declare_int(self, "rt_priority", 0, "sampler SCHED_FIFO priority; 0 = off")
         cpu = declare_int(self, "cpu", -1, "pin the sampler to this CPU; -1 = any")
@@ -191,6 +197,12 @@ class EncoderNode(Node):
         self.published = 0
         self.finished = Future()
 
+        # batches published as their CDR bytes, built without a message object
+        self._cdr = CdrBatches(
+            ENCODER,
+            lambda raw: deserialize_message(raw, Float64MultiArray),
+            lambda table: serialize_message(ENCODER.to_rclpy(table)),
+        )
         self._batches = self.create_publisher(
             Float64MultiArray, ENCODER.topic, rclpy_qos(BATCH_QOS)
         )
@@ -203,8 +215,10 @@ class EncoderNode(Node):
         self.create_service(Trigger, "~/zero", self._zero)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.create_timer(batch_period_s, self._drain)
-        if dashboard_rate_hz > 0:
-            self.create_timer(1.0 / dashboard_rate_hz, self._publish_joint_state)
+        # The joint state goes out from the drain when it is due: a timer of
+        # its own would wake the executor as often again.
+        self._joint_state_period_s = 1.0 / dashboard_rate_hz if dashboard_rate_hz > 0 else 0.0
+        self._joint_state_due = 0.0
         self.create_timer(1.0, self._publish_diagnostics)
         if handle_signals and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGINT, self._on_signal)
@@ -246,6 +260,12 @@ class EncoderNode(Node):
                 return self._check_sampler()
             self.wait_for_subscribers = 0
         self._publish_batch(self.sampler.drain())
+        if self._joint_state_period_s:
+            now = time.monotonic()
+            if now >= self._joint_state_due:
+                # on a grid of the period, without catching up missed ones
+                self._joint_state_due = max(self._joint_state_due + self._joint_state_period_s, now)
+                self._publish_joint_state()
         self._check_sampler()
 
     def _check_sampler(self) -> None:
@@ -282,7 +302,7 @@ class EncoderNode(Node):
             lost = self.pipeline.stats.lost - lost_before
             if lost:
                 self.get_logger().warning(f"{lost} samples lost before index {int(table[0, 0])}")
-            self._batches.publish(ENCODER.to_rclpy(table))
+            self._batches.publish(self._cdr.encode(table))
             self.published += len(table)
             self._last_table = table
         return not len(self._backlog)
