@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The live chain's CPU budget: every node and the recorder at the bench's rates.
 
-Runs the emulated bench (legdrop_sim.emulated_bench: encoder_node with its
+Runs the emulated bench (``legdrop-emulated-bench``: encoder_node with its
 sampler process reading the emulated AS5311 at 8 kHz, force_bridge_node
 reading the Arduino stand-in on a pseudo-terminal at 1 kHz,
 condition_node) with analysis_node, stream_monitor_node and legdrop-record
@@ -16,9 +16,9 @@ lift-off).
 
 The sampler process has a core of its own on the Pi (isolcpus, see
 docs/bench-and-pi.md): its share is printed apart and left out of the
-total, which the budget wants within --budget % of one core here. This
-process (the Arduino stand-in's thread and the listener) stands for the
-Arduino and the measurement: printed, not counted.
+total, which the budget wants within --budget % of one core here. The
+emulated bench's own process is the Arduino stand-in: printed, not
+counted; this process only listens.
 
     .venv/bin/python bench/live_chain.py [--setup hydraulic_1214H] [--trials 6]
 """
@@ -26,12 +26,13 @@ Arduino and the measurement: printed, not counted.
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
 import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -78,7 +79,10 @@ def process_name(pid: int) -> str:
         return "resource tracker"
     if "multiprocessing" in text:
         return "sampler"
-    return Path(cmdline[0].decode()).name
+    names = [Path(c.decode()).name for c in cmdline if c]
+    if len(names) > 1 and names[0].startswith("python"):
+        return names[1]  # a console script run by its interpreter
+    return names[0] if names else "?"
 
 
 def start(name: str, args: list[str], logs: Path, bin_dir: Path) -> subprocess.Popen[bytes]:
@@ -104,7 +108,22 @@ def stop(processes: dict[str, subprocess.Popen[bytes]]) -> dict[str, int]:
     return status
 
 
+def descendants(pid: int) -> dict[str, int]:
+    """The processes below ``pid`` by name (a node's child as "node: child")."""
+    out: dict[str, int] = {}
+    for child in children(pid):
+        name = process_name(child)
+        out[name] = child
+        for grandchild in children(child):
+            out[f"{name}: {process_name(grandchild)}"] = grandchild
+    return out
+
+
 def run(args: argparse.Namespace, work: Path) -> int:
+    """Start everything, measure over the campaign, stop, print (see the module docstring).
+
+    Long because it is one measurement, written in the order it happens.
+    """
     from legdrop_daq.ros_sandbox import reserve_domain_id, sandbox_env
 
     lease = reserve_domain_id()
@@ -115,14 +134,8 @@ def run(args: argparse.Namespace, work: Path) -> int:
     from legdrop_analysis.drop_messages import figures_of
     from legdrop_daq.bag.record import message_class
     from legdrop_daq.contract import DROP_TOPIC, RESULT_QOS, rclpy_qos, topic_spec
-    from legdrop_sim.emulated_bench import EmulatedBench, EmulatedBenchConfig
 
-    config = EmulatedBenchConfig(
-        setup=args.setup, mode=args.mode, trials=args.trials, seed=args.seed,
-        encoder_rt_priority=args.rt_priority, encoder_spin_s=args.spin_s,
-    )  # fmt: skip
-    bench = EmulatedBench(config, workdir=work)
-    bin_dir = bench.bin_dir
+    bin_dir = Path(sys.executable).parent
     rclpy.init()
     listener = rclpy.create_node("legdrop_budget_listener")
     arrivals: list[tuple[float, dict]] = []
@@ -136,68 +149,79 @@ def run(args: argparse.Namespace, work: Path) -> int:
     )
     executor = SingleThreadedExecutor()
     executor.add_node(listener)
-    extra: dict[str, subprocess.Popen[bytes]] = {}
+
+    def spin_for(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+
+    consumers: dict[str, subprocess.Popen[bytes]] = {}
+    bench = None
+    truth = work / "truth.json"
     try:
-        extra["analysis_node"] = start("analysis_node", [], work, bin_dir)
-        extra["stream_monitor_node"] = start("stream_monitor_node", [], work, bin_dir)
-        extra["legdrop-record"] = start("legdrop-record", [str(work / "bag")], work, bin_dir)
-        bench.start()
-        processes = {**bench.processes, **extra}
+        consumers["analysis_node"] = start("analysis_node", [], work, bin_dir)
+        consumers["stream_monitor_node"] = start("stream_monitor_node", [], work, bin_dir)
+        consumers["legdrop-record"] = start("legdrop-record", [str(work / "bag")], work, bin_dir)
+        # The emulated bench in a process of its own: its Arduino stand-in
+        # (a thread that writes 1000 frames a second) is not in this one's way.
+        log = open(work / "legdrop-emulated-bench.log", "wb")  # noqa: SIM115 - closed below
+        bench = subprocess.Popen(
+            [sys.executable, __file__, "--bench-child", str(work), "--setup", args.setup,
+             "--mode", args.mode, "--trials", str(args.trials), "--seed", str(args.seed),
+             "--rt-priority", str(args.rt_priority), "--lead-s", str(args.lead_s)],
+            stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ),
+        )  # fmt: skip
+        log.close()
+        while not truth.exists() and bench.poll() is None:
+            spin_for(0.1)
+        spin_for(0.5)
+        drops = json.loads(truth.read_text())
+        campaign_start = min(d["t_start_s"] for d in drops)
+        campaign_end = max(d["t_end_s"] for d in drops)
         print(
             f"live chain: {args.trials} {args.mode} drops of {args.setup},"
-            f" {bench.campaign.duration_s:.1f} s of campaign ({load()})",
+            f" {campaign_end - campaign_start:.1f} s of campaign, starting"
+            f" {campaign_start - time.time():.1f} s from now ({load()})",
             flush=True,
         )
-        measure_from = time.time() + args.settle_s
-        while time.time() < measure_from:
-            executor.spin_once(timeout_sec=0.05)
-        pids = {name: p.pid for name, p in processes.items()}
-        for child in children(processes["encoder_node"].pid):
-            pids[f"encoder_node: {process_name(child)}"] = child
+        spin_for(max(0.0, campaign_start + args.settle_s - time.time()))
+        pids = {name: p.pid for name, p in consumers.items()}
+        pids["legdrop-emulated-bench"] = bench.pid
+        pids.update(descendants(bench.pid))
+        pids = {n: p for n, p in pids.items() if "resource tracker" not in n}
         cpu0 = {name: cpu_seconds(pid) for name, pid in pids.items()}
-        own0, wall0 = time.process_time(), time.monotonic()
-        end = bench.end_time + 1.0
-        while time.time() < end:
-            failed = bench.failed() or next(
-                (n for n, p in extra.items() if p.poll() is not None), None
+        wall0 = time.monotonic()
+        while time.time() < campaign_end:
+            failed = next(
+                (n for n, p in {**consumers, "bench": bench}.items() if p.poll() is not None), None
             )
             if failed:
-                print(f"  {failed} exited early: see {work / (failed + '.log')}")
+                print(f"  {failed} exited early: see {work}")
                 return 1
             executor.spin_once(timeout_sec=0.05)
         wall = time.monotonic() - wall0
         cpu1 = {name: cpu_seconds(pid) for name, pid in pids.items()}
-        own = time.process_time() - own0
         load_end = load()
+        while bench.poll() is None:  # the bench stops its nodes and prints its drops
+            spin_for(0.1)
+        spin_for(2.0)  # the last results
     finally:
-        # the acquisition first (it publishes what it still holds), listening
-        # meanwhile; then what consumes its topics
-        stopper = threading.Thread(target=bench.stop)
-        stopper.start()
-        while stopper.is_alive():
-            executor.spin_once(timeout_sec=0.05)
-        settle = time.monotonic() + 2.0
-        while time.monotonic() < settle:
-            executor.spin_once(timeout_sec=0.05)
-        status = stop(extra)
+        status = stop(consumers | ({"bench": bench} if bench is not None else {}))
         executor.shutdown()
         listener.destroy_node()
         rclpy.try_shutdown()
         lease.release()
 
     share = {name: 100.0 * (cpu1[name] - cpu0[name]) / wall for name in pids}
-    sampler = share.get("encoder_node: sampler", 0.0)
-    counted = {n: s for n, s in share.items() if n != "encoder_node: sampler"}
-    print(f"  measured over {wall:.1f} s ({load_end}); CPU in % of one core:")
+    bench_process = share.pop("legdrop-emulated-bench", math.nan)
+    sampler = share.pop("encoder_node: sampler", math.nan)
+    print(f"  measured over {wall:.1f} s of the campaign ({load_end}); CPU in % of one core:")
     for name in sorted(share):
-        note = "  (its own core on the Pi: not counted)" if name == "encoder_node: sampler" else ""
-        print(f"    {name:34s} {share[name]:6.1f}{note}")
-    total = sum(counted.values())
+        print(f"    {name:34s} {share[name]:6.1f}")
+    total = sum(share.values())
     print(f"    {'total but the sampler':34s} {total:6.1f}   (target <= {args.budget:g})")
-    print(f"    {'sampler':34s} {sampler:6.1f}")
-    print(
-        f"    {'this process (stand-in, listener)':34s} {100.0 * own / wall:6.1f}  (not on the Pi)"
-    )
+    print(f"    {'the sampler':34s} {sampler:6.1f}   (its own core on the Pi: not counted)")
+    print(f"    {'the Arduino stand-in':34s} {bench_process:6.1f}   (not on the Pi)")
     lifted = [(arrival, f) for arrival, f in arrivals if isinstance(f.get("t_lift_off_s"), float)]
     print(f"  legdrop/drop: {len(arrivals)} contacts, {len(lifted)} with a lift-off")
     if lifted:
@@ -224,6 +248,21 @@ def run(args: argparse.Namespace, work: Path) -> int:
     return 0
 
 
+def bench_child(args: argparse.Namespace) -> int:
+    """The emulated bench, run in its own process: nodes, Arduino stand-in, truth file."""
+    from legdrop_sim.emulated_bench import EmulatedBench, EmulatedBenchConfig
+
+    work = Path(args.bench_child)
+    config = EmulatedBenchConfig(
+        setup=args.setup, mode=args.mode, trials=args.trials, seed=args.seed,
+        encoder_rt_priority=args.rt_priority, lead_s=args.lead_s,
+    )  # fmt: skip
+    with EmulatedBench(config, workdir=work, log_dir=work) as bench:
+        (work / "truth.json").write_text(json.dumps([d.to_dict() for d in bench.truth]))
+        bench.wait()
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--setup", default="hydraulic_1214H")
@@ -231,11 +270,16 @@ def main() -> int:
     parser.add_argument("--trials", type=int, default=6)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--rt-priority", type=int, default=50, help="the sampler's SCHED_FIFO")
-    parser.add_argument("--spin-s", type=float, default=50e-6, help="the sampler's busy-wait")
-    parser.add_argument("--settle-s", type=float, default=8.0, help="start-up, not measured")
+    parser.add_argument("--settle-s", type=float, default=2.0, help="of the campaign, not measured")
     parser.add_argument("--budget", type=float, default=60.0, help="target, % of one core")
+    parser.add_argument(
+        "--lead-s", type=float, default=15.0, help="nodes started this long before the campaign"
+    )
     parser.add_argument("--keep", type=Path, help="keep the logs and the bag in this folder")
+    parser.add_argument("--bench-child", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.bench_child:
+        return bench_child(args)
     if args.keep:
         args.keep.mkdir(parents=True, exist_ok=True)
         return run(args, args.keep)
