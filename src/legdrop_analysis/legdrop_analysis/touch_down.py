@@ -205,8 +205,11 @@ def locate_onset(
             curvature = r0 - 2.0 * r1 + r2
             if curvature > 0:
                 best += 0.5 * (r0 - r2) / curvature * (grid[1] - grid[0])
-    _, aj = _fit_grid(tau, yy, np.array([best]), step_positive)
-    p, rss_best = _final_fit(tau, yy, best, a_zero=bool(aj[0, 0] == 0.0))
+    # The fit at the onset, as the grid fits it: free, then with the step held
+    # at zero where the free step would lower the acceleration.
+    p, rss_best = _final_fit(tau, yy, best, a_zero=False)
+    if step_positive and not p[3] >= 0.0:
+        p, rss_best = _final_fit(tau, yy, best, a_zero=True)
     y_at = y0 + p[0] + p[1] * best + p[2] * best * best
     slope = (p[1] + 2.0 * p[2] * best) / _SCALE_S  # d y / d tau, per second
     return Onset(
