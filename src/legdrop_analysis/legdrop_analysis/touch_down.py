@@ -167,9 +167,14 @@ def locate_onset(
     sign = -1.0 if reverse else 1.0
     # Work on the time axis where the flight comes first.
     ref = t_max
-    tau_all = sign * (t - ref) / _SCALE_S
     lo_s, hi_s = sorted((sign * (t_min - ref) / _SCALE_S, sign * (t_max - ref) / _SCALE_S))
     y0 = y[0] if len(y) else 0.0
+    # Only the samples a window below can take (a long contact has many more;
+    # 1 us more than the windows reach, so that rounding leaves none out)
+    reach = max(flight_s, contact_s) + 1e-6
+    near = (t >= t_min - reach) & (t <= t_max + reach)
+    t, y = t[near], y[near]
+    tau_all = sign * (t - ref) / _SCALE_S
 
     def window(start: float, stop: float) -> tuple[np.ndarray, np.ndarray]:
         inside = (tau_all >= start) & (tau_all <= stop)
