@@ -5,7 +5,8 @@ Reads the frames of DESIGN.md section 5 from the Arduino's USB serial port
 counts to newtons (:mod:`legdrop_daq.force.bridge`), and publishes
 
 - legdrop/force/samples: every sample, in batches of ``batch_period_s``;
-- legdrop/force/wrench: the latest sample at ``dashboard_rate_hz`` (force.z);
+- legdrop/force/wrench: the latest sample at ``dashboard_rate_hz`` (force.z;
+  at most once a batch);
 - /diagnostics: link state, rate, CRC errors, gaps, resyncs, device
   overruns, clock offset and drift, once a second.
 
@@ -37,6 +38,7 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -51,6 +53,7 @@ from legdrop_daq.contract import (
     FORCE_WRENCH_TOPIC,
     STAMP,
     VALUE,
+    CdrBatches,
     rclpy_qos,
 )
 from legdrop_daq.force.bridge import ForceBridge, Tare
@@ -93,7 +96,11 @@ class ForceBridgeNode(Node):
             self, "batch_period_s", BATCH_PERIOD_S, "time span of one batch", positive=True
         )
         dashboard_rate_hz = declare_float(
-            self, "dashboard_rate_hz", 100.0, "legdrop/force/wrench rate; 0 = off", minimum=0.0
+            self,
+            "dashboard_rate_hz",
+            100.0,
+            "legdrop/force/wrench rate, at most one per batch; 0 = off",
+            minimum=0.0,
         )
         self.tare_samples = declare_int(
             self, "tare_samples", 200, "samples averaged by ~/tare", minimum=1
@@ -132,6 +139,12 @@ class ForceBridgeNode(Node):
         self.exit_status = 0
         self.finished = Future()
 
+        # batches published as their CDR bytes, built without a message object
+        self._cdr = CdrBatches(
+            FORCE,
+            lambda raw: deserialize_message(raw, Float64MultiArray),
+            lambda table: serialize_message(FORCE.to_rclpy(table)),
+        )
         self._samples_pub = self.create_publisher(
             Float64MultiArray, FORCE.topic, rclpy_qos(BATCH_QOS)
         )
@@ -145,8 +158,10 @@ class ForceBridgeNode(Node):
         self.add_on_set_parameters_callback(self._check_change)
         self.add_post_set_parameters_callback(self._apply_change)
         self.create_timer(batch_period_s, self._publish_batch)
-        if dashboard_rate_hz > 0:
-            self.create_timer(1.0 / dashboard_rate_hz, self._publish_wrench)
+        # The wrench goes out from the batch timer when it is due: a timer of
+        # its own would wake the executor as often again.
+        self._wrench_period_s = 1.0 / dashboard_rate_hz if dashboard_rate_hz > 0 else 0.0
+        self._wrench_due = 0.0
         self.create_timer(_DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
         self.link = SerialLink(
@@ -249,7 +264,13 @@ class ForceBridgeNode(Node):
         with self._lock:
             rows, self._rows = self._rows, []
         if rows:
-            self._samples_pub.publish(FORCE.to_rclpy(np.concatenate(rows)))
+            self._samples_pub.publish(self._cdr.encode(np.concatenate(rows)))
+        if self._wrench_period_s:
+            now = time.monotonic()
+            if now >= self._wrench_due:
+                # on a grid of the period, without catching up missed ones
+                self._wrench_due = max(self._wrench_due + self._wrench_period_s, now)
+                self._publish_wrench()
         if (
             self.open_timeout_s > 0
             and self.link.opens == 0
