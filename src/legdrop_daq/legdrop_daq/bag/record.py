@@ -34,7 +34,15 @@ from rosbags.highlevel import AnyReader
 from std_msgs.msg import Float64MultiArray
 
 from legdrop_daq.bag.files import STORAGES, BagError, BagWriter
-from legdrop_daq.contract import ENCODER, FORCE, TOPICS, BatchError, BatchStream, rclpy_qos
+from legdrop_daq.contract import (
+    ENCODER,
+    FORCE,
+    TOPICS,
+    BatchError,
+    BatchStream,
+    CdrBatches,
+    rclpy_qos,
+)
 from legdrop_daq.nodes.main import run_node
 
 _STATUS_PERIOD_S = 5.0
@@ -56,11 +64,12 @@ class BatchIndexCheck:
         self.missing = 0
         self.malformed = 0
         self.last_index: int | None = None
+        self._cdr = CdrBatches(stream, lambda raw: deserialize_message(raw, Float64MultiArray))
 
     def update(self, data: bytes) -> str | None:
         """Account for one serialised batch; a warning text for a new gap, or None."""
         try:
-            table = self.stream.from_msg(deserialize_message(data, Float64MultiArray))
+            table = self._cdr.decode(data)
         except BatchError as exc:
             self.malformed += 1
             return f"malformed batch recorded as it came: {exc}"
