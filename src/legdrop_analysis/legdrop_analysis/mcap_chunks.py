@@ -4,7 +4,8 @@ rosbags reads a message in about 8 us of Python (a BytesIO, a record
 object and a heap merge per message); the offline analysis reads a
 hundred thousand batches per bag. This reader takes the file's summary
 (channels and chunk index, MCAP specification v0), decompresses each chunk
-(none, lz4, zstd: what rosbag2 and rosbags write) with its CRC checked, and
+(none, lz4, zstd: what rosbag2 and rosbags write; the compressed ones with
+rosbags' decompressors) with its CRC checked, and
 walks its message records with one ``struct`` call each, in the order
 rosbags gives: chunks by time, the messages of a chunk sorted by log time
 (stable).
@@ -71,19 +72,14 @@ class _Chunk:
 
 
 def _decompressor(name: str) -> Callable[[bytes, int], bytes] | None:
+    """(data, uncompressed size) -> records, for a chunk compression; None if unknown."""
     if name == "":
         return lambda data, size: data
-    if name == "lz4":
-        from lz4.frame import decompress
-
-        return lambda data, size: decompress(data)
-    if name == "zstd":
-        try:
-            from compression import zstd  # type: ignore[import-not-found]
-        except ImportError:
-            from backports import zstd  # type: ignore[no-redef]
-        return lambda data, size: zstd.decompress(data)
-    return None
+    try:  # rosbags' own, for the compressions it reads (lz4, zstd)
+        from rosbags.rosbag2.storage_mcap import DECOMPRESSORS
+    except ImportError:  # another rosbags: those files are read by rosbags itself
+        return None
+    return DECOMPRESSORS.get(name)
 
 
 class _Cursor:
