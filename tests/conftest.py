@@ -19,11 +19,19 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import settings as hypothesis_settings
 
 from legdrop_daq.ros_sandbox import DomainLease, reserve_domain_id, sandbox_env, spin_until
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
+
+# The property tests draw the same examples on every run (a failure is one
+# that repeats, not luck); `pytest --hypothesis-seed N` or
+# HYPOTHESIS_PROFILE=explore draws fresh ones.
+hypothesis_settings.register_profile("repeatable", derandomize=True)
+hypothesis_settings.register_profile("explore", derandomize=False)
+hypothesis_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 _lease: DomainLease | None = None
 _log_dir: str | None = None

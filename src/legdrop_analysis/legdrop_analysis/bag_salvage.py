@@ -13,7 +13,14 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from legdrop_analysis.bag_input import BagContents, BagError, BagTopic, legdrop_topics
+from legdrop_analysis.bag_input import (
+    BagContents,
+    BagError,
+    BagTopic,
+    MessageRun,
+    legdrop_topics,
+    message_runs,
+)
 from legdrop_daq.bag.salvage import SalvagedBag, SalvageError
 
 
@@ -55,6 +62,10 @@ class SalvageReader:
         by_conn = {id(t.connection): t for t in topics}
         for conn, stamp, raw in self.bag.messages([t.connection for t in topics]):
             yield by_conn[id(conn)], stamp, raw
+
+    def runs(self, topics: list[BagTopic]) -> Iterator[MessageRun]:
+        """:meth:`messages` in runs, as :meth:`BagReader.runs` gives them."""
+        yield from message_runs(self.messages(topics), topics)
 
     def deserialize(self, raw: bytes, msgtype: str) -> Any:
         return self._store.deserialize_cdr(raw, msgtype)

@@ -172,9 +172,14 @@ def locate_onset(
     sign = -1.0 if reverse else 1.0
     # Work on the time axis where the flight comes first.
     ref = t_max
-    tau_all = sign * (t - ref) / _SCALE_S
     lo_s, hi_s = sorted((sign * (t_min - ref) / _SCALE_S, sign * (t_max - ref) / _SCALE_S))
     y0 = y[0] if len(y) else 0.0
+    # Only the samples a window below can take (a long contact has many more;
+    # 1 us more than the windows reach, so that rounding leaves none out)
+    reach = max(flight_s, contact_s) + 1e-6
+    near = (t >= t_min - reach) & (t <= t_max + reach)
+    t, y = t[near], y[near]
+    tau_all = sign * (t - ref) / _SCALE_S
 
     def window(start: float, stop: float) -> tuple[np.ndarray, np.ndarray]:
         inside = (tau_all >= start) & (tau_all <= stop)
@@ -214,8 +219,11 @@ def locate_onset(
         sigma2 = rss[k] / max(len(tau) - 5, 1)
         near = grid[rss <= rss[k] + sigma2]
         t_std = max(0.5 * float(near.max() - near.min()), 0.001 / math.sqrt(12)) * _SCALE_S
-    _, aj = _fit_grid(tau, yy, np.array([best]), step_positive)
-    p, rss_best = _final_fit(tau, yy, best, a_zero=bool(aj[0, 0] == 0.0))
+    # The fit at the onset, as the grid fits it: free, then with the step held
+    # at zero where the free step would lower the acceleration.
+    p, rss_best = _final_fit(tau, yy, best, a_zero=False)
+    if step_positive and not p[3] >= 0.0:
+        p, rss_best = _final_fit(tau, yy, best, a_zero=True)
     y_at = y0 + p[0] + p[1] * best + p[2] * best * best
     slope = (p[1] + 2.0 * p[2] * best) / _SCALE_S  # d y / d tau, per second
     return Onset(

@@ -42,13 +42,23 @@ from typing import Any
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 from rosbags.highlevel import AnyReader
+from std_msgs.msg import Float64MultiArray
 
 from legdrop_daq.bag.files import STORAGES, BagError, BagFullError, BagWriter
 from legdrop_daq.cli import ArgumentParser, int_range, non_negative
-from legdrop_daq.contract import ENCODER, FORCE, TOPICS, BatchError, BatchStream, rclpy_qos
+from legdrop_daq.contract import (
+    ENCODER,
+    FORCE,
+    TOPICS,
+    BatchError,
+    BatchStream,
+    CdrBatches,
+    rclpy_qos,
+)
 from legdrop_daq.nodes.main import run_node
 from legdrop_daq.nodes.priority import NICE_MAX, NICE_MIN, set_process_nice
 
@@ -79,11 +89,12 @@ class BatchIndexCheck:
         self.missing = 0
         self.malformed = 0
         self.last_index: int | None = None
+        self._cdr = CdrBatches(stream, lambda raw: deserialize_message(raw, Float64MultiArray))
 
     def update(self, data: bytes) -> str | None:
         """Account for one serialised batch; a warning text for a new gap, or None."""
         try:
-            table = self.stream.from_cdr(data, check_values=False)  # (the analysis checks)
+            table = self._cdr.decode(data)
         except BatchError as exc:
             self.malformed += 1
             return f"malformed batch recorded as it came: {exc}"
@@ -312,6 +323,7 @@ def main(argv: list[str] | None = None) -> int:
         argv,
         prog="legdrop-record",
         startup_errors=(ValueError, BagError),
+        events_executor=True,
     )  # fmt: skip
 
 

@@ -160,12 +160,17 @@ class SalvagedBag:
     def _chunk_records(
         self, body: memoryview, whole: bool
     ) -> Iterator[tuple[int, memoryview, bool]]:
-        pos = 8 + 8  # start and end times
-        (size,) = _U64.unpack_from(body, pos)
-        pos += 8 + 4  # uncompressed size, crc
-        compression, pos = _string(body, pos)
-        (n,) = _U64.unpack_from(body, pos)
-        pos += 8
+        try:
+            pos = 8 + 8  # start and end times
+            (size,) = _U64.unpack_from(body, pos)
+            pos += 8 + 4  # uncompressed size, crc
+            compression, pos = _string(body, pos)
+            (n,) = _U64.unpack_from(body, pos)
+            pos += 8
+        except (struct.error, ValueError):
+            if whole:
+                raise ValueError("a chunk's header runs past its record") from None
+            return  # cut inside the chunk's header: nothing of it to read
         records = body[pos : pos + n]
         if compression:
             if not whole:
