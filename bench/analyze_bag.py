@@ -117,7 +117,7 @@ def live(path: Path, live_s: float, alignment: str) -> None:
     with reserve_domain_id() as lease, tempfile.TemporaryDirectory() as logs:
         os.environ.update(sandbox_env(lease.domain_id, logs))
         import rclpy
-        from diagnostic_msgs.msg import DiagnosticStatus
+        from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float64MultiArray, String
 
@@ -149,8 +149,10 @@ def live(path: Path, live_s: float, alignment: str) -> None:
         }  # fmt: skip
         arrivals: list[tuple[float, dict[str, str]]] = []
         player.create_subscription(
-            DiagnosticStatus, DROP_TOPIC,
-            lambda m: arrivals.append((time.monotonic(), {kv.key: kv.value for kv in m.values})),
+            DiagnosticArray, DROP_TOPIC,
+            lambda m: arrivals.append(
+                (time.monotonic(), {kv.key: kv.value for kv in m.status[0].values})
+            ),
             rclpy_qos(RESULT_QOS),
         )  # fmt: skip
         executor = SingleThreadedExecutor()

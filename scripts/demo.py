@@ -94,7 +94,7 @@ def main() -> int:
 
 def run(tmp: Path, install_base: Path | None, out: Path) -> int:
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticStatus
+    from diagnostic_msgs.msg import DiagnosticArray
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64MultiArray
 
@@ -130,7 +130,7 @@ def run(tmp: Path, install_base: Path | None, out: Path) -> int:
             line += f"  [simulator's true loop {true[0] * 1e3:.1f} mJ]"
         print(line, flush=True)
 
-    node.create_subscription(DiagnosticStatus, DROP_TOPIC, on_drop, rclpy_qos(RESULT_QOS))
+    node.create_subscription(DiagnosticArray, DROP_TOPIC, on_drop, rclpy_qos(RESULT_QOS))
     node.create_subscription(
         Float64MultiArray, WORK_LOOP_TOPIC, lambda m: loops.append(WORK_LOOP.from_msg(m)),
         rclpy_qos(RESULT_QOS),

@@ -257,15 +257,16 @@ def test_the_node_parameters_reach_the_settings():
 
 
 def test_the_lag_reaches_the_drop_message_and_reads_back():
-    from legdrop_analysis.analysis_node import drop_status
-    from legdrop_analysis.drop_messages import figures_of
+    from legdrop_analysis.drop_messages import drop_message, figures_of, to_rclpy
 
     _, encoder, force = _campaign("hydraulic_1214H", trials=1)
     (result,) = _analysed(encoder, _lagged(force, 200e-6), setup="hydraulic_1214H",
                           force_alignment="fit")  # fmt: skip
-    back = figures_of(drop_status(result))
-    for key in ("force_lag_s", "force_lag_fit_s", "force_lag_fit_std_s", "force_lag_fit_mass_kg"):
-        assert back[key] == result.figures[key]
+    back = figures_of(to_rclpy(drop_message(result)))
+    # written to 1 us, 0.1 us and 0.01 g (docs/analysis.md, "Digits")
+    for key, step in (("force_lag_s", 1e-6), ("force_lag_fit_s", 1e-6),
+                      ("force_lag_fit_std_s", 1e-7), ("force_lag_fit_mass_kg", 1e-5)):  # fmt: skip
+        assert abs(back[key] - result.figures[key]) <= step / 2 + 1e-15, key
     assert back["force_lag_from"] == "median of 1 fit(s)"
     assert back["force_lag_fit_refused"] is None
     assert result.as_dict()["force_lag_s"] == result.figures["force_lag_s"]

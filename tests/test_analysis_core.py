@@ -271,7 +271,7 @@ def test_energies_of_closed_form_drops_match_the_energy_balance(leg):
         assert f["max_compression_m"] == pytest.approx(truth.c_max, abs=5e-5)
         assert f["peak_force_n"] == pytest.approx(truth.peak_force, rel=0.01)
         assert f["peak_force_bw"] == pytest.approx(truth.peak_force / (0.408 * G), rel=0.01)
-        assert f["impulse_ns"] == pytest.approx(truth.impulse, rel=0.005)
+        assert f["impulse_n_s"] == pytest.approx(truth.impulse, rel=0.005)
         assert f["contact_time_s"] == pytest.approx(truth.t_lo - truth.t_td, abs=5e-5)
 
 

@@ -103,6 +103,15 @@ def values_of(status: DiagnosticStatus) -> dict[str, str]:
     return {kv.key: kv.value for kv in status.values}
 
 
+#: Half the step each figure is written to in a legdrop/drop message
+#: (docs/analysis.md, "Digits"): 1 uJ, 0.1 um, 1 mN, 1 us, 0.01 mm/s, 1e-4 BW.
+ROUNDING = {"_j": 0.5e-6, "_m": 0.5e-7, "_n": 0.5e-3, "_s": 0.5e-6, "_mps": 0.5e-5, "_bw": 0.5e-4}
+
+
+def rounding(key: str) -> float:
+    return next(v for unit, v in ROUNDING.items() if key.endswith(unit)) + 1e-12
+
+
 def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_node, launch, bag):
     from rclpy.executors import SingleThreadedExecutor
 
@@ -114,7 +123,7 @@ def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_n
     feeder = make_node("legdrop_bag_player")
     player = Player(feeder, bag)
     drops, loops, diagnostics = [], [], []
-    feeder.create_subscription(DiagnosticStatus, DROP_TOPIC, drops.append, rclpy_qos(RESULT_QOS))
+    feeder.create_subscription(DiagnosticArray, DROP_TOPIC, drops.append, rclpy_qos(RESULT_QOS))
     feeder.create_subscription(
         Float64MultiArray,
         WORK_LOOP_TOPIC,
@@ -150,30 +159,34 @@ def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_n
     assert node.wait(timeout=30) == 0, node.output()
     assert len(drops) == 8, node.output()
     assert "analysis reset" in node.output() and "jumped back" in node.output()
-    for k, status in enumerate(drops):
+    for k, array in enumerate(drops):
         want = expected[k % 4]
+        (status,) = array.status
         got = values_of(status)
+        stamp = array.header.stamp.sec + array.header.stamp.nanosec * 1e-9
+        assert abs(stamp - want["t_touch_down_s"]) < 1e-6
         assert status.hardware_id == "hydraulic"
         assert int(got["bounce"]) == want["bounce"]
-        assert status.name == f"drop {k // 2 + 1}" + (" bounce 1" if k % 2 else "")
-        for key in ENERGIES:
-            assert abs(float(got[key]) - want[key]) <= 1e-9, (k, key)
-        assert float(got["t_touch_down_s"]) == want["t_touch_down_s"]
+        assert int(got["index"]) == k // 2 + 1
+        assert status.name == ("legdrop bounce" if k % 2 else "legdrop drop")
         for key in (
+            *ENERGIES,
+            "t_touch_down_s",
             "max_compression_m",
             "peak_force_n",
             "contact_time_s",
             "touch_down_speed_mps",
             "peak_force_bw",
         ):
-            assert float(got[key]) == pytest.approx(want[key], rel=1e-12), key
-        assert got["lifted_off"] == "true" and got["mode"] == "free"
+            assert abs(float(got[key]) - want[key]) <= rounding(key), (k, key)
+        assert got["lifted_off"] == "1" and got["mode"] == "free"
+        assert status.message.startswith(f"E_eff {want['e_effective_j'] * 1e3:.2f} mJ, c_max")
     assert len(loops) == 8 and all(loop.shape[1] == 2 for loop in loops)
     status = diagnostics[-1].status[0]
     assert values_of(status)["resets"] == "1"
     # the node's latency: drops published within 100 ms of stream time after lift-off
-    for status in drops:
-        got = values_of(status)
+    for array in drops:
+        got = values_of(array.status[0])
         assert float(got["stream_time_at_publish_s"]) - float(got["t_lift_off_s"]) < 0.1
 
 

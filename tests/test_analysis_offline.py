@@ -64,13 +64,19 @@ def test_json_has_one_entry_per_contact_with_the_figures_of_the_issue(drops_bag)
         "touch_down_speed_mps",
         "t_touch_down_s",
         "bounce",
-        "impulse_ns",
+        "impulse_n_s",
         "peak_force_time_s",
+        "work_loop_points",
+        "level",
+        "message",
+        "summary",
     }
     for d, truth in zip(drops, seq.truths, strict=True):
         assert keys <= set(d)
         assert d["setup"] == "hydraulic" and d["mode"] == "free"
         assert d["e_effective_j"] == pytest.approx(truth.energy, rel=0.01)
+        assert d["impulse_ns"] == d["impulse_n_s"]  # the old name, kept for now
+        assert d["lifted_off"] is True
         assert d["t_touch_down_s"] - Sensors().stamp0 == pytest.approx(truth.t_td, abs=1e-4)
     (row,) = out["composition"]
     assert row["setup"] == "hydraulic" and row["e_effective_n"] == 2

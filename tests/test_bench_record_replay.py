@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 
 from legdrop_analysis.drop_messages import figures_of
 from legdrop_daq.contract import DROP_TOPIC, RESULT_QOS, rclpy_qos
@@ -27,8 +27,12 @@ from legdrop_sim.emulated_bench import EmulatedBench, EmulatedBenchConfig
 
 BIN = Path(sys.executable).parent
 ENERGIES = ("e_effective_j", "e_loading_j", "e_return_j")
-SAME = ("index", "bounce", "setup", "mode", "lifted_off", "t_touch_down_s", "t_lift_off_s",
-        "max_compression_m", "peak_force_n", "contact_time_s", "touch_down_speed_mps")  # fmt: skip
+SAME = ("index", "bounce", "setup", "mode", "lifted_off")
+#: Figures the live message rounds, with half its step (docs/analysis.md,
+#: "Digits"): the live and the offline figures agree to that.
+ROUNDED = {"t_touch_down_s": 0.5e-6, "t_lift_off_s": 0.5e-6, "max_compression_m": 0.5e-7,
+           "peak_force_n": 0.5e-3, "contact_time_s": 0.5e-6, "touch_down_speed_mps": 0.5e-5,
+           **dict.fromkeys(ENERGIES, 0.5e-6)}  # fmt: skip
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -41,11 +45,11 @@ def assert_same(reference, other, what):
     assert set(other) == set(reference), what
     for key, want in reference.items():
         got = other[key]
-        for name in ENERGIES:
+        for name, half_step in ROUNDED.items():
             if want[name] is None:
                 assert got[name] is None, (what, key, name)
             else:
-                assert abs(got[name] - want[name]) <= 1e-9, (what, key, name)
+                assert abs(got[name] - want[name]) <= half_step + 1e-12, (what, key, name)
         for name in SAME:
             assert got[name] == want[name], (what, key, name)
 
@@ -55,7 +59,7 @@ def test_live_replayed_and_offline_analyses_agree(make_node, launch, tmp_path):
     live, replayed = [], []
     target = {"list": live}
     listener.create_subscription(
-        DiagnosticStatus, DROP_TOPIC, lambda m: target["list"].append(figures_of(m)),
+        DiagnosticArray, DROP_TOPIC, lambda m: target["list"].append(figures_of(m)),
         rclpy_qos(RESULT_QOS),
     )  # fmt: skip
     bag = tmp_path / "bench_bag"

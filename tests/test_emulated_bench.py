@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray
 
 from legdrop_analysis.composition import compose
@@ -98,7 +98,7 @@ def session(ros, tmp_path_factory):
             Float64MultiArray, stream.topic, lambda m, s=stream: on_batch(s, m),
             rclpy_qos(BATCH_QOS),
         )  # fmt: skip
-    node.create_subscription(DiagnosticStatus, DROP_TOPIC, out.drops.append, rclpy_qos(RESULT_QOS))
+    node.create_subscription(DiagnosticArray, DROP_TOPIC, out.drops.append, rclpy_qos(RESULT_QOS))
     node.create_subscription(
         Float64MultiArray, WORK_LOOP_TOPIC, lambda m: out.loops.append(WORK_LOOP.from_msg(m)),
         rclpy_qos(RESULT_QOS),

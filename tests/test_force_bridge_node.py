@@ -149,10 +149,48 @@ def test_every_frame_arrives_in_order_in_newtons(make_node, spin, launch, standi
 
     # The dashboard topic at about 100 Hz, and /diagnostics.
     assert 150 < len(listener.wrenches) < 450
+    assert_peaks_kept(listener.wrenches, table, rate_hz=100.0)
     assert listener.diagnostics
     _, status = listener.diagnostics[-1]
     assert values(status)["crc_errors"] == "0"
     assert status.level != DiagnosticStatus.ERROR
+
+
+def test_at_the_force_rate_the_wrench_carries_every_sample(make_node, spin, launch, standin):
+    listener_node = make_node("force_listener")
+    listener = Listener(listener_node)
+    start_bridge(launch, spin, listener_node, standin, "-p", "dashboard_rate_hz:=1000.0")
+    spin_for(spin, listener_node, 2.0)
+    standin.mute()
+    spin_for(spin, listener_node, 0.5)
+    table = listener.table()
+    w = np.array(
+        [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.wrench.force.z)
+         for m in listener.wrenches]
+    )  # fmt: skip
+    assert len(table) > 1500
+    assert len(w) == len(table)
+    assert np.allclose(w[:, 0], table[:, STAMP], rtol=0, atol=2e-9)
+    assert np.array_equal(w[:, 1], table[:, VALUE])
+
+
+def assert_peaks_kept(wrenches: list[WrenchStamped], table: np.ndarray, rate_hz: float) -> None:
+    """Each wrench is one of the samples, and each window of 1 / rate_hz s of
+    the samples that the wrenches cover has its largest magnitude among them."""
+    w = np.array(
+        [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.wrench.force.z) for m in wrenches]
+    )
+    row = np.searchsorted(table[:, STAMP], w[:, 0] - 1e-9)
+    assert np.allclose(table[row, STAMP], w[:, 0], rtol=0, atol=2e-9)
+    assert np.array_equal(table[row, VALUE], w[:, 1])
+    windows = np.floor(table[:, STAMP] * rate_hz)
+    sent = set(np.floor(w[:, 0] * rate_hz).tolist())
+    covered = [k for k in np.unique(windows) if k in sent]
+    assert len(covered) > 0.9 * len(wrenches)
+    for k in covered:
+        f = table[windows == k, VALUE]
+        ours = w[np.floor(w[:, 0] * rate_hz) == k, 1]
+        assert np.max(np.abs(f)) == np.max(np.abs(ours)), k
 
 
 def test_the_port_closed_and_reopened_under_the_node_recovers(make_node, spin, launch, standin):

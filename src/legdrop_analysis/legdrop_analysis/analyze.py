@@ -219,9 +219,19 @@ def write_csv(folder: Path, drops: list[dict[str, Any]], composition: list[dict[
             writer = csv.DictWriter(handle, fieldnames=keys)
             writer.writeheader()
             for row in rows:
-                writer.writerow(
-                    {k: ("; ".join(v) if isinstance(v, list) else v) for k, v in row.items()}
-                )
+                writer.writerow({k: csv_cell(v) for k, v in row.items()})
+
+
+def csv_cell(value: Any) -> Any:
+    """A CSV cell: booleans 1/0, a figure a drop does not have empty, lists
+    joined with "; " (docs/analysis.md, "Drop records")."""
+    if isinstance(value, bool):
+        return 1 if value else 0
+    if value is None:
+        return ""
+    if isinstance(value, list):
+        return "; ".join(str(v) for v in value)
+    return value
 
 
 def run(argv: Sequence[str] | None = None) -> int:

@@ -304,7 +304,7 @@ def contact_figures(
             "peak_force_n": loop.peak_force_n,
             "peak_force_bw": loop.peak_force_n / (mass * G),
             "peak_force_time_s": loop.t_peak_force - td.t,
-            "impulse_ns": loop.impulse_ns,
+            "impulse_n_s": loop.impulse_n_s,
             "contact_time_s": (loop.t_end - td.t) if lifted else None,
             "lift_off_speed_mps": _number(v_lo) if lifted else None,
             "t_mid_stance_s": loop.t_mid_stance,

@@ -1,8 +1,11 @@
 """The result of one contact: its figures, its work loop, its warnings.
 
-:data:`FIGURE_KEYS` are the keys of every drop's figures (the columns of
-``legdrop-analyze --csv``, the values of a legdrop/drop message); a figure
-a contact does not have is None.
+:data:`FIGURE_KEYS` are the keys of every drop's figures; a figure a
+contact does not have is None. :meth:`DropResult.as_dict` is the drop's
+record: the figures, the deprecated aliases (:data:`DEPRECATED_KEYS`) and
+:data:`RECORD_KEYS`. The record's keys are the columns of
+``legdrop-analyze --csv``, the entries of its ``--json`` and the values of a
+legdrop/drop message alike (docs/analysis.md, "Drop records").
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from legdrop_analysis.figure_text import summary
 from legdrop_analysis.work_loop import WorkLoop
 
 OK, WARN = 0, 1
@@ -32,7 +36,7 @@ FIGURE_KEYS = (
     "peak_force_n",
     "peak_force_bw",
     "peak_force_time_s",
-    "impulse_ns",
+    "impulse_n_s",
     "contact_time_s",
     "touch_down_speed_mps",
     "lift_off_speed_mps",
@@ -63,6 +67,15 @@ FIGURE_KEYS = (
     "force_lag_fit_refused",
 )
 
+#: Old key -> its new name. A record carries both for now, so that scripts
+#: written against the old name keep working (docs/analysis.md, "Renamed keys").
+DEPRECATED_KEYS = {"impulse_ns": "impulse_n_s"}
+
+#: Keys of a record besides the figures: the work loop's length (0 without
+#: one), the level ("OK" or "WARN"), the message (the warnings, "ok" without
+#: any), the warnings ("" without any) and the one-line summary.
+RECORD_KEYS = ("work_loop_points", "level", "message", "warnings", "summary")
+
 
 @dataclass
 class DropResult:
@@ -88,11 +101,21 @@ class DropResult:
     def bounce(self) -> int:
         return int(self.figures["bounce"])
 
+    @property
+    def summary(self) -> str:
+        """One line: E_eff (or E_load), c_max, peak force in body weights."""
+        return summary(self.figures)
+
     def as_dict(self) -> dict[str, Any]:
-        """The figures plus level and message, JSON-ready."""
+        """The drop's record (see the module doc), JSON-ready."""
         out = {key: plain_value(self.figures.get(key)) for key in FIGURE_KEYS}
+        for old, new in DEPRECATED_KEYS.items():
+            out[old] = out[new]
+        out["work_loop_points"] = 0 if self.loop is None else len(self.loop.compression_m)
         out["level"] = "WARN" if self.level == WARN else "OK"
         out["message"] = self.message
+        out["warnings"] = "; ".join(self.warnings)
+        out["summary"] = self.summary
         return out
 
 

@@ -73,7 +73,7 @@ class WorkLoop:
     compression_end_m: float
     peak_force_n: float
     t_peak_force: float
-    impulse_ns: float
+    impulse_n_s: float
     force_touch_down_n: float
     raw_t_position: np.ndarray | None = None
     raw_compression_m: np.ndarray | None = None
@@ -203,7 +203,7 @@ def compute_work_loop(
         compression_end_m=c_end,
         peak_force_n=float(f[k_pk]),
         t_peak_force=float(t[k_pk]),
-        impulse_ns=impulse,
+        impulse_n_s=impulse,
         force_touch_down_n=f_td,
         raw_t_position=te,
         raw_compression_m=y_touch_down - ye,

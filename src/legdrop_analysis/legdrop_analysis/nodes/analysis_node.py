@@ -6,16 +6,14 @@ legdrop/condition, feeds every decoded batch to the
 command ``legdrop-analyze`` runs on bags, so both give the same figures),
 and publishes for each contact
 
-- legdrop/drop: a DiagnosticStatus named "drop N" ("drop N bounce k" for a
-  bounce), hardware_id the setup, level WARN when the drop was incomplete,
-  had gaps or flagged samples, values the drop's figures (index, bounce,
-  setup, orifice, mode, lifted_off, e_effective_j, e_loading_j, e_return_j,
-  max_compression_m, peak_force_n, peak_force_bw, contact_time_s,
-  touch_down_speed_mps, t_touch_down_s, ...; "none" where a figure does not
-  exist, e.g. e_effective_j without lift-off);
+- legdrop/drop: a DiagnosticArray stamped at touch-down with one status
+  named "legdrop drop" ("legdrop bounce" for a bounce), hardware_id the
+  setup, message the one-line summary, level WARN when the drop was
+  incomplete, had gaps or flagged samples, values the drop's record (the
+  keys of ``legdrop-analyze --json``; :mod:`legdrop_analysis.drop_messages`);
 - legdrop/work_loop: the M x 2 table compression_m, force_n (TD to LO),
   published right after its drop message, whose ``work_loop_points`` says
-  how many rows it has (:mod:`legdrop_analysis.drop_messages` pairs them);
+  how many rows it has;
 
 and its own health on /diagnostics once a second. Stamps come from the
 samples, so use_sim_time and bag replay need nothing special; a jump back in
@@ -47,6 +45,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray, String
 
+from legdrop_analysis.drop_messages import drop_message, to_rclpy
 from legdrop_analysis.filters import DEFAULT, FilterError, preset
 from legdrop_analysis.segmentation import (
     WARN,
@@ -153,27 +152,10 @@ def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
 
 def _text(value: Any) -> str:
     if value is None:
-        return "none"
+        return "nan"
     if isinstance(value, bool):
-        return "true" if value else "false"
+        return "1" if value else "0"
     return str(value)  # floats: the shortest text that reads back to the same number
-
-
-def drop_status(result: DropResult, extra: dict[str, Any] | None = None) -> DiagnosticStatus:
-    """The legdrop/drop message of a result."""
-    figures = result.as_dict()
-    name = f"drop {result.index}" + (f" bounce {result.bounce}" if result.bounce else "")
-    status = DiagnosticStatus(
-        level=DiagnosticStatus.WARN if result.level == WARN else DiagnosticStatus.OK,
-        name=name,
-        message=result.message,
-        hardware_id=str(figures.get("setup") or ""),
-    )
-    items = {**figures, **(extra or {})}
-    items.pop("level", None)
-    items.pop("message", None)
-    status.values = [KeyValue(key=k, value=_text(v)) for k, v in items.items()]
-    return status
 
 
 class AnalysisNode(Node):
@@ -201,7 +183,7 @@ class AnalysisNode(Node):
         self.create_subscription(
             String, CONDITION_TOPIC, self._on_condition, rclpy_qos(CONDITION_QOS)
         )
-        self._drops = self.create_publisher(DiagnosticStatus, DROP_TOPIC, rclpy_qos(RESULT_QOS))
+        self._drops = self.create_publisher(DiagnosticArray, DROP_TOPIC, rclpy_qos(RESULT_QOS))
         self._loops = self.create_publisher(
             Float64MultiArray, WORK_LOOP_TOPIC, rclpy_qos(RESULT_QOS)
         )
@@ -279,16 +261,11 @@ class AnalysisNode(Node):
         self.analyser.notes.clear()
         watermark = min(self.analyser.encoder.covered_until, self.analyser.force.covered_until)
         for result in results:
-            extra: dict[str, Any] = {
-                "stream_time_at_publish_s": watermark,
-                # pairs the loop on legdrop/work_loop with this message
-                # (legdrop_analysis.drop_messages)
-                "work_loop_points": 0 if result.loop is None else len(result.loop.t),
-            }
             t_end = result.figures.get("t_lift_off_s")
             if t_end is not None:
                 self._last_latency = watermark - t_end
-            self._drops.publish(drop_status(result, extra))
+            live = {"stream_time_at_publish_s": watermark}
+            self._drops.publish(to_rclpy(drop_message(result, live)))
             if result.loop is not None:
                 self._loops.publish(WORK_LOOP.to_rclpy(result.loop.table()))
             self.published += 1

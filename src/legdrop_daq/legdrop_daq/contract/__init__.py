@@ -17,18 +17,21 @@ from legdrop_daq.contract.errors import BatchError, ConditionError, ContractErro
 from legdrop_daq.contract.flags import EncoderFlag, ForceFlag
 from legdrop_daq.contract.names import (
     CONDITION_TOPIC,
+    CONTACT_TOPIC,
     DIAGNOSTICS_TOPIC,
     DROP_TOPIC,
     ENCODER_JOINT_STATE_TOPIC,
     ENCODER_SAMPLES_TOPIC,
     FORCE_SAMPLES_TOPIC,
     FORCE_WRENCH_TOPIC,
+    LEG_JOINT,
     SLIDER_JOINT,
     WORK_LOOP_TOPIC,
 )
 from legdrop_daq.contract.qos import (
     BATCH_QOS,
     CONDITION_QOS,
+    CONTACT_QOS,
     DASHBOARD_QOS,
     DIAGNOSTICS_QOS,
     RESULT_QOS,
@@ -56,6 +59,8 @@ __all__ = [
     "BATCH_QOS",
     "CONDITION_QOS",
     "CONDITION_TOPIC",
+    "CONTACT_QOS",
+    "CONTACT_TOPIC",
     "DASHBOARD_QOS",
     "DIAGNOSTICS_QOS",
     "DIAGNOSTICS_TOPIC",
@@ -69,6 +74,7 @@ __all__ = [
     "FORCE_SAMPLES_TOPIC",
     "FORCE_WRENCH_TOPIC",
     "INDEX",
+    "LEG_JOINT",
     "RESULT_QOS",
     "SAMPLE_LABEL",
     "SLIDER_JOINT",

@@ -12,7 +12,10 @@ FORCE_WRENCH_TOPIC = "legdrop/force/wrench"
 CONDITION_TOPIC = "legdrop/condition"
 DROP_TOPIC = "legdrop/drop"
 WORK_LOOP_TOPIC = "legdrop/work_loop"
+CONTACT_TOPIC = "legdrop/contact"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 
 #: Name of the slider joint in legdrop/encoder/joint_state.
 SLIDER_JOINT = "slider"
+#: Name of the leg joint in legdrop/contact (position = compression).
+LEG_JOINT = "leg"

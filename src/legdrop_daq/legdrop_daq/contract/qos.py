@@ -44,8 +44,13 @@ CONDITION_QOS = QosSpec("reliable", "transient_local", 1)
 #: legdrop/drop and legdrop/work_loop: one message per drop, none lost.
 RESULT_QOS = QosSpec("reliable", "volatile", 100)
 #: Decimated dashboard topics (joint_state, wrench). Reliable publishers
-#: serve best-effort subscribers (plotting tools) as well as reliable ones.
-DASHBOARD_QOS = QosSpec("reliable", "volatile", 10)
+#: serve best-effort subscribers (plotting tools) as well as reliable ones;
+#: the depth holds a tenth of a second of a wrench at the force rate (it goes
+#: out in bursts of one batch).
+DASHBOARD_QOS = QosSpec("reliable", "volatile", 100)
+#: legdrop/contact: the live work loop at the force rate during contacts;
+#: a tenth of a second of messages may wait for a slow subscriber.
+CONTACT_QOS = QosSpec("reliable", "volatile", 100)
 #: /diagnostics, as the ROS diagnostics tools expect it.
 DIAGNOSTICS_QOS = QosSpec("reliable", "volatile", 10)
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from legdrop_daq.contract.errors import ContractError
 from legdrop_daq.contract.names import (
     CONDITION_TOPIC,
+    CONTACT_TOPIC,
     DIAGNOSTICS_TOPIC,
     DROP_TOPIC,
     ENCODER_JOINT_STATE_TOPIC,
@@ -18,6 +19,7 @@ from legdrop_daq.contract.names import (
 from legdrop_daq.contract.qos import (
     BATCH_QOS,
     CONDITION_QOS,
+    CONTACT_QOS,
     DASHBOARD_QOS,
     DIAGNOSTICS_QOS,
     RESULT_QOS,
@@ -38,8 +40,9 @@ TOPICS = (
     TopicSpec(ENCODER_JOINT_STATE_TOPIC, "sensor_msgs/msg/JointState", DASHBOARD_QOS),
     TopicSpec(FORCE_WRENCH_TOPIC, "geometry_msgs/msg/WrenchStamped", DASHBOARD_QOS),
     TopicSpec(CONDITION_TOPIC, "std_msgs/msg/String", CONDITION_QOS),
-    TopicSpec(DROP_TOPIC, "diagnostic_msgs/msg/DiagnosticStatus", RESULT_QOS),
+    TopicSpec(DROP_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", RESULT_QOS),
     TopicSpec(WORK_LOOP_TOPIC, "std_msgs/msg/Float64MultiArray", RESULT_QOS),
+    TopicSpec(CONTACT_TOPIC, "sensor_msgs/msg/JointState", CONTACT_QOS),
     TopicSpec(DIAGNOSTICS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS),
 )
 

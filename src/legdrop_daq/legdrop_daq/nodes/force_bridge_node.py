@@ -5,7 +5,10 @@ Reads the frames of DESIGN.md section 5 from the Arduino's USB serial port
 counts to newtons (:mod:`legdrop_daq.force.bridge`), and publishes
 
 - legdrop/force/samples: every sample, in batches of ``batch_period_s``;
-- legdrop/force/wrench: the latest sample at ``dashboard_rate_hz`` (force.z);
+- legdrop/force/wrench: force.z at ``dashboard_rate_hz``, each message the
+  sample of largest magnitude in its window of 1 / dashboard_rate_hz s
+  (:mod:`legdrop_daq.force.peaks`: no impact peak is lost), stamped with
+  that sample; 1000 (the force rate) or more = every sample;
 - /diagnostics: link state, rate, CRC errors, gaps, resyncs, device
   overruns, clock offset and drift, once a second.
 
@@ -49,12 +52,11 @@ from legdrop_daq.contract import (
     DIAGNOSTICS_TOPIC,
     FORCE,
     FORCE_WRENCH_TOPIC,
-    STAMP,
-    VALUE,
     rclpy_qos,
 )
 from legdrop_daq.force.bridge import ForceBridge, Tare
 from legdrop_daq.force.calibration import UNO_DEFAULT_REFERENCE_V, ForceCalibration
+from legdrop_daq.force.peaks import Peak, PeakKeeper
 from legdrop_daq.force.protocol import BAUD
 from legdrop_daq.force.serial_link import LinkState, SerialLink, pyserial_opener
 from legdrop_daq.nodes.main import run_node
@@ -93,7 +95,11 @@ class ForceBridgeNode(Node):
             self, "batch_period_s", BATCH_PERIOD_S, "time span of one batch", positive=True
         )
         dashboard_rate_hz = declare_float(
-            self, "dashboard_rate_hz", 100.0, "legdrop/force/wrench rate; 0 = off", minimum=0.0
+            self,
+            "dashboard_rate_hz",
+            100.0,
+            "legdrop/force/wrench rate (peak of each window); >= 1000 = every sample; 0 = off",
+            minimum=0.0,
         )
         self.tare_samples = declare_int(
             self, "tare_samples", 200, "samples averaged by ~/tare", minimum=1
@@ -120,8 +126,9 @@ class ForceBridgeNode(Node):
         self.bridge = ForceBridge(calibration, baud=self.baud, usb_latency_s=usb_latency_s)
         self._lock = threading.Lock()
         self._rows: list[np.ndarray] = []
-        self._latest: tuple[float, float] | None = None  # stamp, force of the newest sample
-        self._wrench_sent: float | None = None
+        self._peaks = PeakKeeper(dashboard_rate_hz) if dashboard_rate_hz > 0 else None
+        self._pending_peaks: list[Peak] = []
+        self._batch_period_s = batch_period_s
         self._tare: Tare | None = None
         self._tare_done = threading.Event()
         self._link_message = "not started"
@@ -145,8 +152,6 @@ class ForceBridgeNode(Node):
         self.add_on_set_parameters_callback(self._check_change)
         self.add_post_set_parameters_callback(self._apply_change)
         self.create_timer(batch_period_s, self._publish_batch)
-        if dashboard_rate_hz > 0:
-            self.create_timer(1.0 / dashboard_rate_hz, self._publish_wrench)
         self.create_timer(_DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
         self.link = SerialLink(
@@ -226,7 +231,8 @@ class ForceBridgeNode(Node):
     def _keep(self, rows: np.ndarray) -> None:
         if len(rows):
             self._rows.append(rows)
-            self._latest = (float(rows[-1, STAMP]), float(rows[-1, VALUE]))
+            if self._peaks is not None:
+                self._pending_peaks += self._peaks.add(rows)
 
     def _on_link_state(self, state: LinkState, message: str) -> None:
         retry = f"retrying every {self.link.retry_period_s:g} s"
@@ -248,8 +254,16 @@ class ForceBridgeNode(Node):
     def _publish_batch(self) -> None:
         with self._lock:
             rows, self._rows = self._rows, []
+            peaks, self._pending_peaks = self._pending_peaks, []
+            if self._peaks is not None:
+                # A window the stream left behind (it paused) goes out; USB
+                # serial delivers in bursts of up to 16 ms: allow for three
+                # batch periods.
+                peaks += self._peaks.flush(self._now() - 3 * self._batch_period_s)
         if rows:
             self._samples_pub.publish(FORCE.to_rclpy(np.concatenate(rows)))
+        for stamp_s, force_n in peaks:
+            self._publish_wrench(stamp_s, force_n)
         if (
             self.open_timeout_s > 0
             and self.link.opens == 0
@@ -263,16 +277,12 @@ class ForceBridgeNode(Node):
             self.exit_status = 1
             self.finished.set_result(True)
 
-    def _publish_wrench(self) -> None:
-        latest = self._latest
-        if latest is None or latest[0] == self._wrench_sent:
-            return
+    def _publish_wrench(self, stamp_s: float, force_n: float) -> None:
         msg = WrenchStamped()
-        msg.header.stamp = _time_msg(latest[0])
+        msg.header.stamp = _time_msg(stamp_s)
         msg.header.frame_id = self.frame_id
-        msg.wrench.force.z = latest[1]
+        msg.wrench.force.z = force_n
         self._wrench_pub.publish(msg)
-        self._wrench_sent = latest[0]
 
     def _figures(self) -> dict[str, Any]:
         bridge = self.bridge
