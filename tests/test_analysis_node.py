@@ -18,12 +18,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from legdrop_daq.contract import (
     BATCH_QOS,
     CONDITION_QOS,
     CONDITION_TOPIC,
+    CONTACT_QOS,
+    CONTACT_TOPIC,
     DIAGNOSTICS_TOPIC,
     DROP_TOPIC,
     ENCODER,
@@ -75,15 +78,28 @@ class Player:
                 else:
                     self.messages.append((stamp, "condition", String(data=msg.data)))
 
-    def play(self, executor) -> None:
+    def play(self, executor, real_time: bool = False) -> None:
+        start = time.monotonic()
         for k, (stamp, role, msg) in enumerate(self.messages):
+            if real_time:  # at the pace of the recording, reading all the while
+                due = start + (stamp - self.messages[0][0]) * 1e-9
+                while time.monotonic() < due:
+                    executor.spin_once(timeout_sec=max(0.0, min(0.005, due - time.monotonic())))
             clock = Clock()
             clock.clock.sec, clock.clock.nanosec = divmod(stamp, 1_000_000_000)
             self.clock.publish(clock)
             self.pubs[role].publish(msg)
-            if k % 4 == 0:
+            if k % 4 == 0 and not real_time:
                 executor.spin_once(timeout_sec=0.0)
                 time.sleep(0.002)
+
+
+def contact_rows(messages: list[JointState]) -> np.ndarray:
+    """(stamp, compression, force) of legdrop/contact messages."""
+    return np.array(
+        [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.position[0], m.effort[0])
+         for m in messages]
+    ).reshape(-1, 3)  # fmt: skip
 
 
 def offline(path: Path) -> list[dict]:
@@ -122,7 +138,7 @@ def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_n
     )
     feeder = make_node("legdrop_bag_player")
     player = Player(feeder, bag)
-    drops, loops, diagnostics = [], [], []
+    drops, loops, diagnostics, contact = [], [], [], []
     feeder.create_subscription(DiagnosticArray, DROP_TOPIC, drops.append, rclpy_qos(RESULT_QOS))
     feeder.create_subscription(
         Float64MultiArray,
@@ -131,6 +147,7 @@ def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_n
         rclpy_qos(RESULT_QOS),
     )
     feeder.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, diagnostics.append, 10)
+    feeder.create_subscription(JointState, CONTACT_TOPIC, contact.append, rclpy_qos(CONTACT_QOS))
     executor = SingleThreadedExecutor(context=feeder.context)
     executor.add_node(feeder)
     try:
@@ -150,8 +167,15 @@ def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_n
         player.play(executor)
         player.play(executor)  # the replay loops: stamps jump back
         deadline = time.monotonic() + 30
-        # (each work loop follows its drop message: wait for the loops too)
-        while time.monotonic() < deadline and (len(drops) < 8 or len(loops) < 8 or not diagnostics):
+        # (each work loop follows its drop message: wait for the loops too,
+        # and for a health report from after the reset)
+
+        def reset_reported() -> bool:
+            return any(values_of(d.status[0]).get("resets") == "1" for d in diagnostics)
+
+        while time.monotonic() < deadline and (
+            len(drops) < 8 or len(loops) < 8 or not reset_reported()
+        ):
             executor.spin_once(timeout_sec=0.05)
     finally:
         executor.remove_node(feeder)
@@ -182,12 +206,75 @@ def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_n
         assert got["lifted_off"] == "1" and got["mode"] == "free"
         assert status.message.startswith(f"E_eff {want['e_effective_j'] * 1e3:.2f} mJ, c_max")
     assert len(loops) == 8 and all(loop.shape[1] == 2 for loop in loops)
-    status = diagnostics[-1].status[0]
-    assert values_of(status)["resets"] == "1"
+    # the live work loop (played ten times faster than real time to a feeder
+    # that reads one message per spin: completeness is checked at real time
+    # below): rows of the contacts only, none deeper than the drop's
+    assert {tuple(m.name) for m in contact} == {("leg",)}
+    rows = contact_rows(contact)
+    spans = [(float(values_of(a.status[0])["t_touch_down_s"]),
+              float(values_of(a.status[0])["t_lift_off_s"]),
+              float(values_of(a.status[0])["max_compression_m"])) for a in drops]  # fmt: skip
+    assert len(rows) > 20
+    for t, c, _ in rows:
+        (c_max,) = [cm for td, lo, cm in spans if td - 2e-4 <= t <= lo][:1]
+        assert c <= c_max + 0.2e-3
+    assert reset_reported()
     # the node's latency: drops published within 100 ms of stream time after lift-off
     for array in drops:
         got = values_of(array.status[0])
         assert float(got["stream_time_at_publish_s"]) - float(got["t_lift_off_s"]) < 0.1
+
+
+def test_the_contact_stream_carries_every_force_sample_of_each_contact(make_node, launch, bag):
+    """legdrop/contact at real time: a row per force sample from touch-down to
+    the last sample before lift-off."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    node = launch("analysis_node", "--ros-args", "-p", "use_sim_time:=true")
+    feeder = make_node("legdrop_contact_listener")
+    player = Player(feeder, bag)
+    arrivals = []  # (topic, message) in arrival order
+    feeder.create_subscription(
+        JointState, CONTACT_TOPIC, lambda m: arrivals.append(("contact", m)),
+        rclpy_qos(CONTACT_QOS),
+    )  # fmt: skip
+    feeder.create_subscription(
+        DiagnosticArray, DROP_TOPIC, lambda m: arrivals.append(("drop", m)),
+        rclpy_qos(RESULT_QOS),
+    )  # fmt: skip
+    executor = SingleThreadedExecutor(context=feeder.context)
+    executor.add_node(feeder)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not (
+            player.pubs["force"].get_subscription_count() and feeder.count_publishers(DROP_TOPIC)
+        ):
+            executor.spin_once(timeout_sec=0.05)
+        settle = time.monotonic() + 2.0
+        while time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.05)
+        player.play(executor, real_time=True)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and sum(t == "drop" for t, _ in arrivals) < 4:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.remove_node(feeder)
+        executor.shutdown()
+    drops = [m for t, m in arrivals if t == "drop"]
+    assert len(drops) == 4, node.output()
+    forces = np.concatenate([FORCE.from_msg(m) for _, role, m in player.messages
+                             if role == "force"])  # fmt: skip
+    rows = contact_rows([m for t, m in arrivals if t == "contact"])
+    for array in drops:
+        got = values_of(array.status[0])
+        td, lo = float(got["t_touch_down_s"]), float(got["t_lift_off_s"])
+        mine = rows[(rows[:, 0] >= td - 2e-4) & (rows[:, 0] <= lo)]
+        # the force samples of the contact (force_alignment none: same stamps)
+        inside = forces[(forces[:, 1] > mine[0, 0]) & (forces[:, 1] < lo)]
+        assert mine[0, 1] == 0.0  # touch-down first
+        np.testing.assert_allclose(mine[1:, 0], inside[: len(mine) - 1, 1], rtol=0, atol=2e-9)
+        assert len(inside) - 2 <= len(mine) - 1 <= len(inside)
+        assert mine[:, 1].max() == pytest.approx(float(got["max_compression_m"]), abs=0.2e-3)
 
 
 def test_parameters_change_at_run_time_and_bad_values_are_refused(make_node, spin, launch):

@@ -157,7 +157,7 @@ def test_frames_cut_the_streams_into_batches_with_dashboards_and_status(free):
     np.testing.assert_array_equal(
         np.concatenate([f.encoder for f in frames]), free.encoder_table(100.0)
     )
-    assert all(f.joint_state is not None and f.wrench is not None for f in frames)
+    assert all(f.joint_state is not None for f in frames)
     statuses = [f for f in frames if f.status is not None]
     assert len(statuses) == int(free.duration_s)  # once a second
     assert statuses[0].status.stamp_s == pytest.approx(101.0)
@@ -166,8 +166,16 @@ def test_frames_cut_the_streams_into_batches_with_dashboards_and_status(free):
     slope = np.polyfit(enc[:, 1] - enc[0, 1], enc[:, 2], 1)[0]
     assert frame.joint_state.velocity_mps == pytest.approx(slope, rel=1e-6)
     assert frame.joint_state.position_m == enc[-1, 2]
-    assert frame.wrench.force_n == pytest.approx(frame.force[:, 2].mean())
-    assert frame.wrench.stamp_s == frame.force[-1, 1]
+    # the wrench: the largest force of each 10 ms window of stamps, at its stamp
+    wrenches = np.array([(w.stamp_s, w.force_n) for f in frames for w in f.wrenches])
+    force = free.force_table(100.0)
+    windows = np.floor(force[:, 1] * 100.0)
+    peaks = []
+    for k in np.unique(windows)[:-1]:  # the last window is still open
+        inside = force[windows == k]
+        peaks.append(inside[np.argmax(np.abs(inside[:, 2])), 1:3])
+    np.testing.assert_array_equal(wrenches, np.array(peaks))
+    assert wrenches[:, 1].max() == force[:, 2].max()
 
 
 @pytest.mark.parametrize(

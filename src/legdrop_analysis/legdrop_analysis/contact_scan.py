@@ -64,6 +64,7 @@ class ContactScanner:
     def __init__(self, settings: AnalysisSettings) -> None:
         self.settings = settings
         self.pending: list[Contact] = []
+        self.last_contact: Contact | None = None  # the latest closed (for the live stream)
         self.chatter = 0
         self.scan_t = -math.inf  # stamp of the last force sample scanned
         self.state = "flight"  # "flight", "contact" or "rest"
@@ -179,7 +180,7 @@ class ContactScanner:
         self, t_release: float, t_last: float, kind: str, condition: Condition | None
     ) -> Contact:
         floor = self.pending[-1].t_release if self.pending else self._previous_release
-        return Contact(
+        self.last_contact = Contact(
             t_start=self.start_t,
             t_before=self._before_t,
             t_release=t_release,
@@ -188,6 +189,7 @@ class ContactScanner:
             condition=condition,
             t_floor=floor,
         )
+        return self.last_contact
 
     def _rest_kind(
         self, force: SampleSeries, encoder: SampleSeries, tc: float, weight_n: float

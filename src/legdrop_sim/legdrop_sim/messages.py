@@ -4,7 +4,8 @@ rosbags for bags, field by field the same.
 Message conventions of the simulator (the hardware nodes' own are theirs):
 - joint_state: header.stamp = the position's sample, frame_id "", name
   ["slider"], position [m], velocity [m/s], no effort;
-- wrench: header.stamp = the last force sample, frame_id "force_plate",
+- wrench: the peak of each dashboard window (as the force bridge's):
+  header.stamp = that force sample's, frame_id "force_plate",
   wrench.force.z = vertical ground reaction force, every other field 0;
 - /diagnostics: one DiagnosticStatus named "sim_node: simulator", with
   hardware_id = the setup.
@@ -118,8 +119,7 @@ def rclpy_messages(frame: Frame, hardware_id: str) -> list[tuple[str, Any]]:
     ]
     if frame.joint_state is not None:
         out.append((ENCODER_JOINT_STATE_TOPIC, rclpy_joint_state(frame.joint_state)))
-    if frame.wrench is not None:
-        out.append((FORCE_WRENCH_TOPIC, rclpy_wrench(frame.wrench)))
+    out += [(FORCE_WRENCH_TOPIC, rclpy_wrench(w)) for w in frame.wrenches]
     if frame.status is not None:
         out.append((DIAGNOSTICS_TOPIC, rclpy_status(frame.status, hardware_id)))
     return out
@@ -156,9 +156,8 @@ def rosbags_messages(frame: Frame, hardware_id: str, typestore: Any) -> list[tup
                 effort=np.array([], dtype=np.float64),
             ),
         ))  # fmt: skip
-    if frame.wrench is not None:
-        w = frame.wrench
-        vec = types["geometry_msgs/msg/Vector3"]
+    vec = types["geometry_msgs/msg/Vector3"]
+    for w in frame.wrenches:
         out.append((
             FORCE_WRENCH_TOPIC,
             types["geometry_msgs/msg/WrenchStamped"](

@@ -9,9 +9,11 @@ A frame holds, for one batch period [b P, (b + 1) P):
 - the encoder and force rows of that period (stamps t0 + index / rate);
 - at the dashboard rate (100 Hz default, one per batch): the slider's
   joint state, position = the last good encoder sample, velocity = the
-  least-squares slope of the good samples since the previous joint state;
-  and the wrench, force.z = the mean of the force samples since the
-  previous wrench; each stamped with its last sample;
+  least-squares slope of the good samples since the previous joint state,
+  stamped with its last sample;
+- the wrenches as the force bridge publishes them: the sample of largest
+  magnitude of each window of 1 / dashboard rate seconds
+  (:class:`legdrop_daq.force.peaks.PeakKeeper`; every sample at 1000 Hz);
 - once per diagnostics period (1 s): the simulator's status.
 
 No ROS here.
@@ -26,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from legdrop_daq.contract import FLAGS, INDEX, STAMP, VALUE
+from legdrop_daq.force.peaks import PeakKeeper
 
 DIAGNOSTICS_PERIOD_S = 1.0
 
@@ -60,7 +63,7 @@ class Frame:
     encoder: np.ndarray
     force: np.ndarray
     joint_state: JointSample | None
-    wrench: WrenchSample | None
+    wrenches: tuple[WrenchSample, ...]
     status: Status | None
 
 
@@ -90,6 +93,9 @@ class Batcher:
             0
             if dashboard_rate_hz == 0
             else max(1, round(1.0 / (dashboard_rate_hz * batch_period_s)))
+        )
+        self._peaks = (
+            PeakKeeper(dashboard_rate_hz, force_rate_hz) if dashboard_rate_hz > 0 else None
         )
         self.status = status
         self._rows: list[list[np.ndarray]] = [[], []]
@@ -136,14 +142,15 @@ class Batcher:
 
     def _frame(self, b: int, encoder: np.ndarray, force: np.ndarray) -> Frame:
         t_end = (b + 1) * self.period
-        joint = wrench = None
+        joint = None
         if self.every:
             self._dash[0].append(encoder)
-            self._dash[1].append(force)
             if (b + 1) % self.every == 0:
                 joint = joint_sample(np.concatenate(self._dash[0]))
-                wrench = wrench_sample(np.concatenate(self._dash[1]))
                 self._dash = [[], []]
+        wrenches: tuple[WrenchSample, ...] = ()
+        if self._peaks is not None:
+            wrenches = tuple(WrenchSample(t, f) for t, f in self._peaks.add(force))
         status = None
         if self.status is not None and t_end >= self._next_status - 1e-9:
             level, message, values = self.status(t_end)
@@ -151,7 +158,7 @@ class Batcher:
             status = Status(stamp, level, message, tuple((k, str(v)) for k, v in values.items()))
             while self._next_status <= t_end + 1e-9:
                 self._next_status += DIAGNOSTICS_PERIOD_S
-        return Frame(b, t_end, encoder, force, joint, wrench, status)
+        return Frame(b, t_end, encoder, force, joint, wrenches, status)
 
 
 def joint_sample(rows: np.ndarray) -> JointSample | None:
@@ -165,11 +172,3 @@ def joint_sample(rows: np.ndarray) -> JointSample | None:
         tc = t - t.mean()
         velocity = float(np.dot(tc, y - y.mean()) / np.dot(tc, tc))
     return JointSample(float(t[-1]), float(y[-1]), velocity)
-
-
-def wrench_sample(rows: np.ndarray) -> WrenchSample | None:
-    """Mean force of force rows (finite values), stamped with the last of them."""
-    good = rows[np.isfinite(rows[:, VALUE])]
-    if not len(good):
-        return None
-    return WrenchSample(float(good[-1, STAMP]), float(good[:, VALUE].mean()))

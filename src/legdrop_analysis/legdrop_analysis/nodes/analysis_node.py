@@ -15,6 +15,13 @@ and publishes for each contact
   published right after its drop message, whose ``work_loop_points`` says
   how many rows it has;
 
+and while the leg is on the plate
+
+- legdrop/contact: a JointState per force sample, joint "leg": position =
+  compression (m), velocity = its rate (m/s), effort = force (N), one stamp:
+  the live work loop, provisional until its drop
+  (:mod:`legdrop_analysis.live_contact`);
+
 and its own health on /diagnostics once a second. Stamps come from the
 samples, so use_sim_time and bag replay need nothing special; a jump back in
 time (a looped replay) resets the analysis with a log line.
@@ -33,6 +40,7 @@ streams have been silent this long after data came).
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from typing import Any
@@ -43,10 +51,12 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from legdrop_analysis.drop_messages import drop_message, to_rclpy
 from legdrop_analysis.filters import DEFAULT, FilterError, preset
+from legdrop_analysis.live_contact import ContactRows, LiveContact
 from legdrop_analysis.segmentation import (
     WARN,
     AnalysisSettings,
@@ -58,11 +68,14 @@ from legdrop_daq.contract import (
     BATCH_QOS,
     CONDITION_QOS,
     CONDITION_TOPIC,
+    CONTACT_QOS,
+    CONTACT_TOPIC,
     DIAGNOSTICS_QOS,
     DIAGNOSTICS_TOPIC,
     DROP_TOPIC,
     ENCODER,
     FORCE,
+    LEG_JOINT,
     RESULT_QOS,
     WORK_LOOP,
     WORK_LOOP_TOPIC,
@@ -187,6 +200,9 @@ class AnalysisNode(Node):
         self._loops = self.create_publisher(
             Float64MultiArray, WORK_LOOP_TOPIC, rclpy_qos(RESULT_QOS)
         )
+        self._live = LiveContact()
+        self._resets_reported = 0
+        self._contact = self.create_publisher(JointState, CONTACT_TOPIC, rclpy_qos(CONTACT_QOS))
         self._diagnostics = self.create_publisher(
             DiagnosticArray, DIAGNOSTICS_TOPIC, rclpy_qos(DIAGNOSTICS_QOS)
         )
@@ -253,12 +269,34 @@ class AnalysisNode(Node):
             results = self.analyser.add_encoder(table)
         else:
             results = self.analyser.add_force(table)
+        self._publish_contact(self._live.update(self.analyser))
         self._publish(results)
+
+    def _publish_contact(self, rows: ContactRows | None) -> None:
+        if rows is None:
+            return
+        for stamp, c, rate, f in zip(
+            rows.stamp_s.tolist(),
+            rows.compression_m.tolist(),
+            rows.rate_mps.tolist(),
+            rows.force_n.tolist(),
+            strict=True,
+        ):
+            msg = JointState(name=[LEG_JOINT], position=[c], velocity=[rate], effort=[f])
+            sec = math.floor(stamp)
+            msg.header.stamp.sec = sec
+            msg.header.stamp.nanosec = min(round((stamp - sec) * 1e9), 999_999_999)
+            self._contact.publish(msg)
 
     def _publish(self, results: list[DropResult]) -> None:
         for note in self.analyser.notes:
             self.get_logger().warning(note)
         self.analyser.notes.clear()
+        if self.analyser.resets != self._resets_reported:
+            # a reset is news: report it now, not at the next period (whose
+            # timer, on a replay's clock, waits for time to catch up again)
+            self._resets_reported = self.analyser.resets
+            self._report()
         watermark = min(self.analyser.encoder.covered_until, self.analyser.force.covered_until)
         for result in results:
             t_end = result.figures.get("t_lift_off_s")
