@@ -111,7 +111,11 @@ def offline(path: Path, data_s: float, samples: int, repeat: int, alignment: str
     )
 
 
-def live(path: Path, live_s: float, alignment: str) -> None:
+def live(
+    path: Path, live_s: float, alignment: str, node_params: tuple[str, ...] = ()
+) -> dict[str, float]:
+    """Replay into a live analysis_node (see the module doc); prints and
+    returns its CPU share (% of a core) and the number of contacts."""
     from rosbags.highlevel import AnyReader
 
     with reserve_domain_id() as lease, tempfile.TemporaryDirectory() as logs:
@@ -134,7 +138,7 @@ def live(path: Path, live_s: float, alignment: str) -> None:
 
         node_proc = subprocess.Popen(
             [str(Path(sys.executable).parent / "analysis_node"), "--ros-args", "-p",
-             f"force_alignment:={alignment}"],
+             f"force_alignment:={alignment}", *node_params],
             env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         rclpy.init()
@@ -216,7 +220,7 @@ def live(path: Path, live_s: float, alignment: str) -> None:
     walls = np.array([w for w, _ in published])
     covered = np.array([c for _, c in published])
     for arrival, values in arrivals:
-        if values.get("t_lift_off_s", "none") == "none":
+        if values.get("t_lift_off_s", "nan") in ("nan", "none"):  # no lift-off
             continue
         t_lo = float(values["t_lift_off_s"])
         stream_lat.append(float(values["stream_time_at_publish_s"]) - t_lo)
@@ -236,6 +240,7 @@ def live(path: Path, live_s: float, alignment: str) -> None:
             f"  latency after lift-off + look-ahead were published, wall time: median"
             f" {1e3 * np.median(wall_lat):.1f} ms, max {1e3 * max(wall_lat):.1f} ms"
         )
+    return {"cpu_share": share, "contacts": float(len(arrivals))}
 
 
 def main() -> int:

@@ -35,7 +35,8 @@ min_flight_s, slow_speed_mps, rest_s, max_contact_s, encoder_internal_rate_hz
 (10400; the AS5311's internal sampling, 0 = reads are instantaneous), setup, orifice, mode
 ("" = from the condition / the touch-down speed), report_period_s,
 idle_exit_s (0 = never; otherwise finish the open contact and exit once the
-streams have been silent this long after data came).
+streams have been silent this long after data came), contact_stream (true;
+false = no legdrop/contact).
 """
 
 from __future__ import annotations
@@ -130,11 +131,13 @@ _PARAMETERS: dict[str, tuple[Any, str, str | None]] = {
         "damper_setups",
     ),
     "report_period_s": (1.0, "/diagnostics period", None),
+    "contact_stream": (True, "publish legdrop/contact, the live work loop", None),
     "idle_exit_s": (0.0, "exit once the streams are silent this long; 0 = never", None),
 }
 _INTS = ("encoder_span_samples", "force_span_samples", "force_lag_history")
 _STRINGS = ("filter_preset", "setup", "orifice", "mode", "force_alignment", "damper_setups")
 _SIGNED = ("force_lag_s",)
+_BOOLS = ("contact_stream",)
 
 
 def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
@@ -146,6 +149,9 @@ def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
             if not isinstance(value, str):
                 hint = " (ROS reads off as false: write none)" if isinstance(value, bool) else ""
                 raise ValueError(f"parameter {name} must be a string, got {value!r}{hint}")
+        elif name in _BOOLS:
+            if not isinstance(value, bool):
+                raise ValueError(f"parameter {name} must be true or false, got {value!r}")
         elif name in _INTS:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"parameter {name} must be a whole number, got {value!r}")
@@ -203,6 +209,9 @@ class AnalysisNode(Node):
         self._live = LiveContact()
         self._resets_reported = 0
         self._contact = self.create_publisher(JointState, CONTACT_TOPIC, rclpy_qos(CONTACT_QOS))
+        self._contact_msg = JointState(
+            name=[LEG_JOINT], position=[0.0], velocity=[0.0], effort=[0.0]
+        )
         self._diagnostics = self.create_publisher(
             DiagnosticArray, DIAGNOSTICS_TOPIC, rclpy_qos(DIAGNOSTICS_QOS)
         )
@@ -269,12 +278,14 @@ class AnalysisNode(Node):
             results = self.analyser.add_encoder(table)
         else:
             results = self.analyser.add_force(table)
-        self._publish_contact(self._live.update(self.analyser))
+        if self.get_parameter("contact_stream").value:
+            self._publish_contact(self._live.update(self.analyser))
         self._publish(results)
 
     def _publish_contact(self, rows: ContactRows | None) -> None:
         if rows is None:
             return
+        msg = self._contact_msg  # one message, refilled: publish serialises it
         for stamp, c, rate, f in zip(
             rows.stamp_s.tolist(),
             rows.compression_m.tolist(),
@@ -282,10 +293,10 @@ class AnalysisNode(Node):
             rows.force_n.tolist(),
             strict=True,
         ):
-            msg = JointState(name=[LEG_JOINT], position=[c], velocity=[rate], effort=[f])
             sec = math.floor(stamp)
             msg.header.stamp.sec = sec
             msg.header.stamp.nanosec = min(round((stamp - sec) * 1e9), 999_999_999)
+            msg.position[0], msg.velocity[0], msg.effort[0] = c, rate, f
             self._contact.publish(msg)
 
     def _publish(self, results: list[DropResult]) -> None:
