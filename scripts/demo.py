@@ -8,8 +8,11 @@
   force bridge and the condition node would;
 - this script listens to legdrop/drop and legdrop/work_loop, prints each
   drop's energies as the analysis publishes them next to the simulator's
-  true loop area, and at the end prints the composition table (DESIGN.md 2)
-  and writes the work-loop plots to demo-output/ (or --out).
+  true loop area, and at the end prints the composition table (DESIGN.md 2);
+- legdrop-record records the session's streams, legdrop-sim writes a bag of
+  isolated damper drops beside it, and ``legdrop-analyze --plots`` makes the
+  paper's figures of both in demo-output/ (or --out): work loops, GRF and
+  impulse, the damper's force against speed, the composition.
 
 All of it runs in a private ROS 2 session (own domain ID, discovery on this
 machine only). Exit status 0 when every simulated drop was found and
@@ -39,7 +42,16 @@ CAMPAIGN = (
     ("hydraulic_1214H", "slow", 2),
 )
 SPEED = 4.0
-NODES = {"sim_node": "legdrop_sim", "analysis_node": "legdrop_analysis"}
+#: executable -> its package (where a colcon install has it)
+NODES = {
+    "sim_node": "legdrop_sim",
+    "analysis_node": "legdrop_analysis",
+    "legdrop-record": "legdrop_daq",
+    "legdrop-sim": "legdrop_sim",
+    "legdrop-analyze": "legdrop_analysis",
+}
+#: what legdrop-record keeps of the session: the inputs of the analysis
+RECORDED = ("legdrop/encoder/samples", "legdrop/force/samples", "legdrop/condition")
 
 
 def executable(name: str, install_base: Path | None) -> Path:
@@ -49,14 +61,16 @@ def executable(name: str, install_base: Path | None) -> Path:
     return install_base / package / "lib" / package / name
 
 
-def start(name: str, args: list[str], install_base: Path | None, log: Path) -> subprocess.Popen:
+def start(
+    name: str, args: list[str], install_base: Path | None, log: Path, ros_args: bool = True
+) -> subprocess.Popen:
     path = executable(name, install_base)
     if not path.exists():
         raise FileNotFoundError(f"demo: no executable {path}")
     with open(log, "wb") as out:
         return subprocess.Popen(
-            [str(path), "--ros-args", *args], stdout=out, stderr=subprocess.STDOUT,
-            env=dict(os.environ),
+            [str(path), *(["--ros-args"] if ros_args else []), *args], stdout=out,
+            stderr=subprocess.STDOUT, env=dict(os.environ),
         )  # fmt: skip
 
 
@@ -101,8 +115,6 @@ def run(tmp: Path, install_base: Path | None, out: Path) -> int:
     from legdrop_analysis.analyze import composition_table
     from legdrop_analysis.composition import compose
     from legdrop_analysis.drop_messages import figures_of, results_from_messages
-    from legdrop_analysis.offline import AnalysedDrop
-    from legdrop_analysis.plots import write_plots
     from legdrop_daq.contract import DROP_TOPIC, RESULT_QOS, WORK_LOOP, WORK_LOOP_TOPIC, rclpy_qos
     from legdrop_daq.ros_sandbox import spin_until
     from legdrop_sim.campaign import simulate_campaign
@@ -140,6 +152,10 @@ def run(tmp: Path, install_base: Path | None, out: Path) -> int:
     )
     analysis = start("analysis_node", params(use_sim_time="true"), install_base,
                      tmp / "analysis_node.log")  # fmt: skip
+    recorder = start("legdrop-record", [str(tmp / "session"), "--topics", *RECORDED],
+                     install_base, tmp / "legdrop-record.log", ros_args=False)  # fmt: skip
+    # (the recorder's subscriptions first, so that the session is whole)
+    spin_until([node], lambda: "recording" in (tmp / "legdrop-record.log").read_text(), 30.0)
     status = 0
     started = time.monotonic()
     t_next = time.time()
@@ -172,16 +188,22 @@ def run(tmp: Path, install_base: Path | None, out: Path) -> int:
                 print(f"demo: FAILED, sim_node exited with {sim.poll()}:\n{log}", file=sys.stderr)
                 return 1
             t_next = clock["t"] + 1.0
-        spin_until([node], lambda: len([d for d in drops if figures_of(d)["bounce"] == 0])
-                   >= expected, 10.0)  # fmt: skip
+
+        def complete() -> bool:  # every drop, and the work loop of each that has one
+            figures = [figures_of(d) for d in drops]
+            firsts = sum(f["bounce"] == 0 for f in figures)
+            return firsts >= expected and len(loops) >= sum(
+                bool(f["work_loop_points"]) for f in figures
+            )
+
+        spin_until([node], complete, 10.0)
         results = results_from_messages(drops, loops)
         firsts = [r for r in results if r.bounce == 0]
         print("\ncomposition (DESIGN.md 2), mean ± std (trials):")
         rows = compose(results)
         print(composition_table(rows))
-        written = write_plots(out, [AnalysedDrop("live", "", r) for r in results], rows)
-        print(f"\ndemo: work-loop plots written to {out.resolve()}:"
-              + "".join(f"\n  {p.name}" for p in written))  # fmt: skip
+        stop(recorder)
+        status = figures(tmp, install_base, out)
         if len(firsts) != expected:
             print(f"demo: FAILED, {len(firsts)} of {expected} drops analysed", file=sys.stderr)
             status = 1
@@ -189,10 +211,35 @@ def run(tmp: Path, install_base: Path | None, out: Path) -> int:
             print(f"demo: OK: {expected} simulated drops analysed live in"
                   f" {time.monotonic() - started:.0f} s")  # fmt: skip
     finally:
+        stop(recorder)
         stop(analysis)
         node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def figures(tmp: Path, install_base: Path | None, out: Path) -> int:
+    """The paper's figures of the recorded session and of isolated damper
+    drops, with legdrop-analyze --plots; 0 when it made them."""
+    runs = [
+        ("legdrop-sim", ["bag", str(tmp / "damper"), "--setup", "damper_only", "--mode", "free",
+                         "--trials", "3", "--seed", "1"]),
+        ("legdrop-analyze", [str(tmp / "session"), str(tmp / "damper"), "--damper-setup",
+                             "damper_only", "--plots", str(out), "--no-progress"]),
+    ]  # fmt: skip
+    for name, args in runs:
+        done = subprocess.run(
+            [str(executable(name, install_base)), *args], capture_output=True, text=True,
+            env=dict(os.environ), timeout=300, check=False,
+        )  # fmt: skip
+        if done.returncode != 0:
+            print(f"demo: FAILED, {name} exited with {done.returncode}:\n{done.stderr[-2000:]}",
+                  file=sys.stderr)  # fmt: skip
+            return 1
+    names = sorted(p.name for p in out.iterdir() if p.suffix in (".png", ".pdf"))
+    print(f"\ndemo: the paper's figures (legdrop-analyze --plots), in {out.resolve()}:"
+          + "".join(f"\n  {n}" for n in names))  # fmt: skip
+    return 0
 
 
 if __name__ == "__main__":

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import os
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -90,12 +92,33 @@ def test_tables_csv_and_plots(drops_bag, tmp_path):
     assert done.returncode == 0, done.stderr
     assert "4 contact(s) in 1 bag(s)" in done.stdout
     assert "E_eff mJ" in done.stdout and "composition per setup" in done.stdout
-    lines = (tmp_path / "csv" / "drops.csv").read_text().splitlines()
-    assert len(lines) == 5 and "e_effective_j" in lines[0]
+    with open(tmp_path / "csv" / "drops.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 4 and "e_effective_j" in rows[0]
+    # booleans 1/0, a figure a drop does not have an empty cell
+    assert {r["lifted_off"] for r in rows} == {"1"}
+    assert all(r["height_m"] == "0.14" and r["force_lag_fit_s"] == "" for r in rows)
     assert "e_viscous_j" in (tmp_path / "csv" / "composition.csv").read_text()
-    pngs = sorted(p.name for p in (tmp_path / "png").glob("*.png"))
-    assert pngs == ["hydraulic_grf.png", "hydraulic_work_loops.png"]
-    assert all((tmp_path / "png" / p).read_bytes()[:4] == b"\x89PNG" for p in pngs)
+    figures = sorted(p.name for p in (tmp_path / "png").iterdir())
+    assert figures == [
+        "composition.pdf", "composition.png", "hydraulic_grf.pdf", "hydraulic_grf.png",
+        "hydraulic_work_loops.pdf", "hydraulic_work_loops.png",
+    ]  # fmt: skip
+    for name in figures:
+        data = (tmp_path / "png" / name).read_bytes()
+        if name.endswith(".pdf"):
+            assert data[:5] == b"%PDF-"
+        else:
+            assert data[:4] == b"\x89PNG"
+            assert png_dpi(data) >= 200
+
+
+def png_dpi(data: bytes) -> float:
+    """The resolution a PNG says it has (its pHYs chunk), in dots per inch."""
+    at = data.index(b"pHYs")
+    x_per_m, _, unit = struct.unpack(">IIB", data[at + 4 : at + 13])
+    assert unit == 1  # metres
+    return x_per_m * 0.0254
 
 
 def test_sqlite3_bag_gives_the_same_figures_as_mcap(drops_bag, tmp_path):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from analytic_drops import Leg, Sensors, batches, drop_sequence, sample
 
-from legdrop_analysis.live_contact import LiveContact
+from legdrop_analysis.live_contact import ContactRows, LiveContact, RowBudget
 from legdrop_analysis.segmentation import AnalysisSettings, DropAnalyser
 from legdrop_analysis.work_loop import loop_area
 
@@ -91,3 +91,21 @@ def test_a_reset_of_the_analysis_drops_the_open_contact(drops):
     assert live.update(analyser) is not None  # streaming the first contact
     analyser.reset("a test")
     assert live.update(analyser) is None
+
+
+def test_rows_faster_than_real_time_are_thinned_evenly_and_counted():
+    def rows(n, t0):
+        t = t0 + np.arange(n) * 1e-3
+        return ContactRows(t, t * 0.0, t * 0.0, t * 0.0)
+
+    budget = RowBudget(rate_hz=1100.0, burst=200)
+    # real time: batches of 10 rows every 10 ms all pass
+    passed = sum(len(budget.thin(rows(10, k * 0.01), now_s=k * 0.01)) for k in range(300))
+    assert passed == 3000 and budget.thinned == 0
+    # four times faster: 40 rows every 10 ms, about a quarter kept once the burst is spent
+    kept = [budget.thin(rows(40, 3 + k * 0.04), now_s=3 + k * 0.01) for k in range(300)]
+    late = kept[100:]
+    assert sum(len(r) for r in late) == pytest.approx(11 * 200, rel=0.05)
+    assert budget.thinned == 12000 - sum(len(r) for r in kept)
+    spacing = np.diff(late[50].stamp_s)
+    assert spacing.max() - spacing.min() <= 1e-3 + 1e-12  # evenly spread

@@ -59,6 +59,7 @@ from legdrop_analysis.touch_down import (
     internal_sample_times,
     locate_onset,
 )
+from legdrop_daq.contract import FORCE
 
 
 @dataclass(frozen=True)
@@ -228,6 +229,37 @@ def _position_times(
     t = internal_sample_times(te, phase, rate)
     once = np.concatenate(([True], np.diff(t) > 0))
     return t[once], ye[once]
+
+
+class RowBudget:
+    """At most ``rate_hz`` rows a second of wall time, in bursts of up to
+    ``burst``: the live view never costs more than at real time. Played
+    faster than real time (a bag replay, the demo), the rows are thinned
+    evenly and counted in :attr:`thinned`, so the analysis keeps up."""
+
+    def __init__(self, rate_hz: float = 1.1 * FORCE.rate_hz, burst: int = 200) -> None:
+        self.rate_hz = rate_hz
+        self.burst = burst
+        self.thinned = 0
+        self._tokens = float(burst)
+        self._last: float | None = None
+
+    def thin(self, rows: ContactRows, now_s: float) -> ContactRows:
+        """``rows``, or an evenly spread part of them that fits the budget."""
+        if self._last is not None:
+            self._tokens = min(self.burst, self._tokens + (now_s - self._last) * self.rate_hz)
+        self._last = now_s
+        n = len(rows)
+        if n <= self._tokens:
+            self._tokens -= n
+            return rows
+        k = int(self._tokens)
+        keep = np.unique(np.linspace(0, n - 1, k).round().astype(int)) if k > 0 else []
+        self._tokens -= len(keep)
+        self.thinned += n - len(keep)
+        return ContactRows(
+            rows.stamp_s[keep], rows.compression_m[keep], rows.rate_mps[keep], rows.force_n[keep]
+        )
 
 
 def _lag(analyser: DropAnalyser) -> float:

@@ -20,7 +20,8 @@ and while the leg is on the plate
 - legdrop/contact: a JointState per force sample, joint "leg": position =
   compression (m), velocity = its rate (m/s), effort = force (N), one stamp:
   the live work loop, provisional until its drop
-  (:mod:`legdrop_analysis.live_contact`);
+  (:mod:`legdrop_analysis.live_contact`); at most 1.1 x the force rate a
+  second of wall time (streams played faster are thinned, and counted);
 
 and its own health on /diagnostics once a second. Stamps come from the
 samples, so use_sim_time and bag replay need nothing special; a jump back in
@@ -57,7 +58,7 @@ from std_msgs.msg import Float64MultiArray, String
 
 from legdrop_analysis.drop_messages import drop_message, to_rclpy
 from legdrop_analysis.filters import DEFAULT, FilterError, preset
-from legdrop_analysis.live_contact import ContactRows, LiveContact
+from legdrop_analysis.live_contact import ContactRows, LiveContact, RowBudget
 from legdrop_analysis.segmentation import (
     WARN,
     AnalysisSettings,
@@ -207,6 +208,7 @@ class AnalysisNode(Node):
             Float64MultiArray, WORK_LOOP_TOPIC, rclpy_qos(RESULT_QOS)
         )
         self._live = LiveContact()
+        self._budget = RowBudget()
         self._resets_reported = 0
         self._contact = self.create_publisher(JointState, CONTACT_TOPIC, rclpy_qos(CONTACT_QOS))
         self._contact_msg = JointState(
@@ -285,6 +287,13 @@ class AnalysisNode(Node):
     def _publish_contact(self, rows: ContactRows | None) -> None:
         if rows is None:
             return
+        thinned = self._budget.thinned
+        rows = self._budget.thin(rows, time.monotonic())
+        if self._budget.thinned and not thinned:
+            self.get_logger().warning(
+                "legdrop/contact thinned: the streams come faster than real time"
+                " (counted in /diagnostics, contact_rows_thinned)"
+            )
         msg = self._contact_msg  # one message, refilled: publish serialises it
         for stamp, c, rate, f in zip(
             rows.stamp_s.tolist(),
@@ -351,6 +360,7 @@ class AnalysisNode(Node):
             "encoder_span_samples": a.settings.encoder_span,
             "force_span_samples": a.settings.force_span,
             "last_latency_stream_s": self._last_latency,
+            "contact_rows_thinned": self._budget.thinned,
         }
         for series in (a.encoder, a.force):
             h = series.health
