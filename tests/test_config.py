@@ -19,8 +19,9 @@ FILES = [ROOT / "config" / "bench.yaml", ROOT / "config" / "sim.yaml"]
 
 
 def sections(path: Path) -> dict[str, dict]:
+    """node name -> its parameters (sections are "/**/<node>": any namespace)."""
     data = yaml.safe_load(path.read_text())
-    return {node: body["ros__parameters"] for node, body in data.items()}
+    return {node.removeprefix("/**/"): body["ros__parameters"] for node, body in data.items()}
 
 
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.name)
@@ -28,6 +29,8 @@ def test_every_section_is_a_ros_parameter_block(path):
     data = yaml.safe_load(path.read_text())
     for node, body in data.items():
         assert list(body) == ["ros__parameters"], f"{path.name}: {node}"
+        # for the node in any namespace (rcl matches a bare name in the root only)
+        assert node.startswith("/**/"), f"{path.name}: {node}"
         # rclpy's own parser accepts the file for this node
         assert parameter_dict_from_yaml_file(str(path), target_nodes=[node])
 

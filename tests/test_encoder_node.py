@@ -148,7 +148,7 @@ def test_encoder_node_process_delivers_8_khz_without_gaps_equal_to_the_motion(
 
 def bench_parameters() -> dict:
     data = yaml.safe_load((ROOT / "config" / "bench.yaml").read_text())
-    return data["encoder_node"]["ros__parameters"]
+    return data["/**/encoder_node"]["ros__parameters"]
 
 
 def test_zero_service_makes_the_current_position_zero_and_bench_file_names_match(make_node, spin):

@@ -163,11 +163,15 @@ def test_at_the_force_rate_the_wrench_carries_every_sample(make_node, spin, laun
     spin_for(spin, listener_node, 2.0)
     standin.mute()
     spin_for(spin, listener_node, 0.5)
+
+    def stamp(m: WrenchStamped) -> float:
+        return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+    # (the listener reads one message a callback: let it catch up with the wrenches)
+    last = listener.table()[-1, STAMP]
+    spin([listener_node], lambda: stamp(listener.wrenches[-1]) >= last - 1e-6, 20.0)
     table = listener.table()
-    w = np.array(
-        [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.wrench.force.z)
-         for m in listener.wrenches]
-    )  # fmt: skip
+    w = np.array([(stamp(m), m.wrench.force.z) for m in listener.wrenches])
     assert len(table) > 1500
     assert len(w) == len(table)
     assert np.allclose(w[:, 0], table[:, STAMP], rtol=0, atol=2e-9)
@@ -290,7 +294,7 @@ def test_without_a_calibration_the_node_refuses_to_start_in_one_line(launch, tmp
 
 def test_the_bench_file_sets_only_parameters_the_node_has(make_node, tmp_path):
     bench = yaml.safe_load((ROOT / "config" / "bench.yaml").read_text())
-    params = bench["force_bridge_node"]["ros__parameters"]
+    params = bench["/**/force_bridge_node"]["ros__parameters"]
     assert "newtons_per_volt" not in params  # the user's own figure
     node = make_node(
         ForceBridgeNode,

@@ -134,7 +134,9 @@ def test_launch_file_names_executables_and_parameter_files_that_exist(launch_api
             source = installed[relative]
             assert source.is_file(), source
             sections = yaml.safe_load(source.read_text())
-            assert node.kwargs["name"] in sections, f"{source.name} has no {node.kwargs['name']}"
+            # (a section for the node in any namespace: the launch file's namespace argument)
+            name = node.kwargs["name"]
+            assert f"/**/{name}" in sections, f"{source.name} has no /**/{name}"
 
 
 @pytest.mark.parametrize("package", ["legdrop_daq", "legdrop_sim"])

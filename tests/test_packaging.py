@@ -6,6 +6,7 @@ import ast
 import configparser
 import importlib
 import importlib.metadata
+import json
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -111,3 +112,75 @@ def test_exec_depends_are_exactly_what_the_code_imports(package):
     assert not missing, f"{package}/package.xml lacks exec_depend for {missing}"
     unused = declared - set(needed)
     assert not unused, f"{package}/package.xml declares {unused} that its code does not import"
+
+
+#: What ros/rosdistro says of our dependency keys (scripts/rosdep_snapshot.py
+#: wrote it from a rosdistro checkout; its commit is in the file).
+ROSDISTRO = json.loads((ROOT / "tests" / "data" / "rosdistro_jazzy.json").read_text())
+DEPEND_TAGS = ("depend", "build_depend", "exec_depend", "test_depend", "buildtool_depend")
+
+
+def _resolves_on_noble(rule: object) -> bool:
+    """A rosdep rule for Ubuntu that gives packages on 24.04 (noble)."""
+    if isinstance(rule, dict) and not {"pip", "packages"} & set(rule):
+        rule = rule.get("noble", rule.get("*"))
+    return bool(rule)
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_every_dependency_key_is_one_rosdep_resolves_on_the_pi(package):
+    assert len(ROSDISTRO["rosdistro_commit"]) == 40
+    for tag in DEPEND_TAGS:
+        for element in manifest(package).findall(tag):
+            key = element.text
+            if key in PACKAGES or key in ROSDISTRO["ros_packages"]:
+                continue  # ours, or released for Jazzy
+            assert key in ROSDISTRO["rosdep"], (
+                f"{package}: {key} is neither a Jazzy package nor a rosdep key:"
+                " run scripts/rosdep_snapshot.py on a rosdistro checkout"
+            )
+            rule = ROSDISTRO["rosdep"][key]
+            assert _resolves_on_noble(rule.get("ubuntu")), (package, key, rule)
+            assert rule.get("debian"), (package, key, rule)
+
+
+#: import name -> the PyPI distribution that provides it
+PYPI_NAMES = {
+    "numpy": "numpy",
+    "scipy": "scipy",
+    "serial": "pyserial",
+    "yaml": "PyYAML",
+    "matplotlib": "matplotlib",
+    "rosbags": "rosbags",
+    "gpiod": "gpiod",
+}
+#: imports that are an extra, not a requirement: name -> extra
+OPTIONAL = {"gpiod": "gpio"}
+
+
+def setup_call(package: str) -> dict[str, object]:
+    tree = ast.parse((ROOT / "src" / package / "setup.py").read_text())
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
+    (call,) = [n for n in calls if getattr(n.func, "id", "") == "setup"]
+    return {k.arg: ast.literal_eval(k.value) for k in call.keywords
+            if k.arg in ("install_requires", "extras_require")}  # fmt: skip
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_install_requires_is_what_the_code_imports_from_pypi(package):
+    """So that ``pip install src/<package>`` gives a package that imports
+    (rclpy and the messages come from ROS 2 itself)."""
+    setup = setup_call(package)
+    required = {r.split(">")[0].split("=")[0] for r in setup["install_requires"]} - {"setuptools"}
+    extras = {name: {r.split(">")[0] for r in reqs}
+              for name, reqs in setup.get("extras_require", {}).items()}  # fmt: skip
+    needed, optional = set(), {}
+    for module in imported_top_modules(package):
+        if module in PACKAGES and module != package:
+            needed.add(module)
+        elif module in OPTIONAL:
+            optional.setdefault(OPTIONAL[module], set()).add(PYPI_NAMES[module])
+        elif module in PYPI_NAMES:
+            needed.add(PYPI_NAMES[module])
+    assert required == needed
+    assert extras == optional

@@ -12,7 +12,9 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=["setuptools"],
+    # What the code imports from PyPI (and the packages below it); rclpy and
+    # the message packages come from ROS 2 (apt, or the ros-jazzy-* wheels).
+    install_requires=["setuptools", "legdrop_daq", "numpy", "matplotlib", "rosbags"],
     zip_safe=True,
     maintainer="legdrop maintainers",
     maintainer_email="maintainers@users.noreply.legdrop.example",

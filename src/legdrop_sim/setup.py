@@ -14,10 +14,13 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
-        # the repository's parameter files, where the launch files look for them
-        ("share/" + package_name + "/config", ["../../config/sim.yaml"]),
+        # the parameter file, where the launch files look for it (the
+        # repository's config/sim.yaml is a link to it)
+        ("share/" + package_name + "/config", ["config/sim.yaml"]),
     ],
-    install_requires=["setuptools"],
+    # What the code imports from PyPI (and the packages below it); rclpy and
+    # the message packages come from ROS 2 (apt, or the ros-jazzy-* wheels).
+    install_requires=["setuptools", "legdrop_daq", "numpy", "scipy", "PyYAML"],
     zip_safe=True,
     maintainer="legdrop maintainers",
     maintainer_email="maintainers@users.noreply.legdrop.example",

@@ -326,9 +326,11 @@ def load_parameter_file(path: str | Path, node: str = "sim_node") -> dict[str, A
         raise SimConfigError(f"cannot read {path}: {exc.strerror}") from None
     except yaml.YAMLError as exc:
         raise SimConfigError(f"{path} is not YAML: {exc}") from None
-    if not isinstance(data, dict) or not isinstance(data.get(node), dict):
+    # the section of the node in any namespace ("/**/sim_node"), or its name
+    keys = [k for k in (f"/**/{node}", f"/{node}", node) if isinstance(data, dict) and k in data]
+    if not keys or not isinstance(data[keys[0]], dict):
         raise SimConfigError(f"{path} has no {node} section")
-    params = data[node].get("ros__parameters")
+    params = data[keys[0]].get("ros__parameters")
     if not isinstance(params, dict):
         raise SimConfigError(f"{path}: the {node} section has no ros__parameters")
     return flatten(params)

@@ -7,7 +7,8 @@ Message conventions of the simulator (the hardware nodes' own are theirs):
 - wrench: the peak of each dashboard window (as the force bridge's):
   header.stamp = that force sample's, frame_id "force_plate",
   wrench.force.z = vertical ground reaction force, every other field 0;
-- /diagnostics: one DiagnosticStatus named "sim_node: simulator", with
+- /diagnostics: one DiagnosticStatus named "<node>: simulator" (the
+  node's name with its namespace; "sim_node: simulator" in a bag), with
   hardware_id = the setup.
 
 rclpy and the message packages are imported on first use.
@@ -25,12 +26,15 @@ from legdrop_daq.contract import (
     FORCE,
     FORCE_WRENCH_TOPIC,
     SLIDER_JOINT,
+    diagnostics_status_name,
     topic_spec,
 )
 from legdrop_sim.publication import Frame, JointSample, Status, WrenchSample
 
 WRENCH_FRAME = "force_plate"
-STATUS_NAME = "sim_node: simulator"
+#: /diagnostics status name of a bag written without a node (a sim_node
+#: names its status after itself, namespace and all)
+STATUS_NAME = diagnostics_status_name("/sim_node", "simulator")
 
 #: topic -> message type of everything the simulator publishes (not /clock),
 #: as the contract gives them.
@@ -88,7 +92,7 @@ def rclpy_wrench(sample: WrenchSample) -> Any:
     return msg
 
 
-def rclpy_status(status: Status, hardware_id: str) -> Any:
+def rclpy_status(status: Status, hardware_id: str, name: str = STATUS_NAME) -> Any:
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
     array = DiagnosticArray()
@@ -96,7 +100,7 @@ def rclpy_status(status: Status, hardware_id: str) -> Any:
     array.status = [
         DiagnosticStatus(
             level=bytes([status.level]),
-            name=STATUS_NAME,
+            name=name,
             message=status.message,
             hardware_id=hardware_id,
             values=[KeyValue(key=k, value=v) for k, v in status.values],
@@ -111,7 +115,9 @@ def rclpy_condition(text: str) -> Any:
     return String(data=text)
 
 
-def rclpy_messages(frame: Frame, hardware_id: str) -> list[tuple[str, Any]]:
+def rclpy_messages(
+    frame: Frame, hardware_id: str, status_name: str = STATUS_NAME
+) -> list[tuple[str, Any]]:
     """(topic, rclpy message) of everything in ``frame``, in publication order."""
     out = [
         (ENCODER.topic, ENCODER.to_rclpy(frame.encoder)),
@@ -121,7 +127,7 @@ def rclpy_messages(frame: Frame, hardware_id: str) -> list[tuple[str, Any]]:
         out.append((ENCODER_JOINT_STATE_TOPIC, rclpy_joint_state(frame.joint_state)))
     out += [(FORCE_WRENCH_TOPIC, rclpy_wrench(w)) for w in frame.wrenches]
     if frame.status is not None:
-        out.append((DIAGNOSTICS_TOPIC, rclpy_status(frame.status, hardware_id)))
+        out.append((DIAGNOSTICS_TOPIC, rclpy_status(frame.status, hardware_id, status_name)))
     return out
 
 

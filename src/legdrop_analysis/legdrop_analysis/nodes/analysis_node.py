@@ -84,6 +84,7 @@ from legdrop_daq.contract import (
     BatchError,
     BatchStream,
     ConditionError,
+    diagnostics_status_name,
     parse_condition,
     rclpy_qos,
 )
@@ -344,7 +345,10 @@ class AnalysisNode(Node):
         a = self.analyser
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
-        status = DiagnosticStatus(name=f"{self.get_name()}: analysis", hardware_id="analysis")
+        status = DiagnosticStatus(
+            name=diagnostics_status_name(self.get_fully_qualified_name(), "analysis"),
+            hardware_id="analysis",
+        )
         healthy = all(s.health.intact or s.health.samples == 0 for s in (a.encoder, a.force))
         status.level = DiagnosticStatus.OK if healthy else DiagnosticStatus.WARN
         status.message = "ok" if healthy else "samples lost, repeated or rejected"

@@ -45,6 +45,7 @@ from legdrop_daq.contract import (
     BatchError,
     BatchStream,
     ConditionError,
+    diagnostics_status_name,
     parse_condition,
     rclpy_qos,
 )
@@ -138,7 +139,10 @@ class StreamMonitorNode(Node):
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
         for name, health in self.health.items():
-            status = DiagnosticStatus(name=f"{self.get_name()}: {name}", hardware_id=name)
+            status = DiagnosticStatus(
+                name=diagnostics_status_name(self.get_fully_qualified_name(), name),
+                hardware_id=name,
+            )
             if health.samples == 0:
                 status.level = DiagnosticStatus.WARN if name in self.expect else DiagnosticStatus.OK
                 status.message = "no samples yet"

@@ -27,6 +27,7 @@ from legdrop_daq.contract.names import (
     LEG_JOINT,
     SLIDER_JOINT,
     WORK_LOOP_TOPIC,
+    diagnostics_status_name,
 )
 from legdrop_daq.contract.qos import (
     BATCH_QOS,
@@ -93,6 +94,7 @@ __all__ = [
     "QosSpec",
     "TableLayout",
     "TopicSpec",
+    "diagnostics_status_name",
     "parse_condition",
     "rclpy_qos",
     "rosbags_qos",

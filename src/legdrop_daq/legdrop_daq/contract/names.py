@@ -19,3 +19,14 @@ DIAGNOSTICS_TOPIC = "/diagnostics"
 SLIDER_JOINT = "slider"
 #: Name of the leg joint in legdrop/contact (position = compression).
 LEG_JOINT = "leg"
+
+
+def diagnostics_status_name(node_fqn: str, task: str) -> str:
+    """A /diagnostics status name: the node's fully qualified name without its
+    leading slash, ": ", the task ("bench2/force_bridge_node: force").
+
+    diagnostic_updater's form (node name, ": ", task) with the namespace in
+    it, so that two benches in two namespaces do not share names; in the root
+    namespace it is the plain node name.
+    """
+    return f"{node_fqn.lstrip('/')}: {task}"

@@ -45,9 +45,9 @@ CONDITION_QOS = QosSpec("reliable", "transient_local", 1)
 RESULT_QOS = QosSpec("reliable", "volatile", 100)
 #: Decimated dashboard topics (joint_state, wrench). Reliable publishers
 #: serve best-effort subscribers (plotting tools) as well as reliable ones;
-#: the depth holds a tenth of a second of a wrench at the force rate (it goes
-#: out in bursts of one batch).
-DASHBOARD_QOS = QosSpec("reliable", "volatile", 100)
+#: the depth holds a second of a wrench at the force rate (on request it goes
+#: out in bursts of one batch, and a recorder may stall that long).
+DASHBOARD_QOS = QosSpec("reliable", "volatile", 1000)
 #: legdrop/contact: the live work loop at the force rate during contacts;
 #: a tenth of a second of messages may wait for a slow subscriber.
 CONTACT_QOS = QosSpec("reliable", "volatile", 100)

@@ -57,6 +57,7 @@ from legdrop_daq.contract import (
     SLIDER_JOINT,
     STAMP,
     VALUE,
+    diagnostics_status_name,
     rclpy_qos,
 )
 from legdrop_daq.encoder import as5311
@@ -319,7 +320,10 @@ class EncoderNode(Node):
         period = self.pipeline.stats.period()
         stats = self.pipeline.stats
         late_fraction = period.late / period.samples if period.samples else 0.0
-        status = DiagnosticStatus(name=f"{self.get_name()}: AS5311", hardware_id=self.device)
+        status = DiagnosticStatus(
+            name=diagnostics_status_name(self.get_fully_qualified_name(), "AS5311"),
+            hardware_id=self.device,
+        )
         if self._error:
             status.level, status.message = DiagnosticStatus.ERROR, self._error
         elif period.samples == 0:

@@ -52,6 +52,7 @@ from legdrop_daq.contract import (
     DIAGNOSTICS_TOPIC,
     FORCE,
     FORCE_WRENCH_TOPIC,
+    diagnostics_status_name,
     rclpy_qos,
 )
 from legdrop_daq.force.bridge import ForceBridge, Tare
@@ -313,7 +314,10 @@ class ForceBridgeNode(Node):
         rate = window["samples"] / span if span > 0 else 0.0
         state = self.link.state
 
-        status = DiagnosticStatus(name=f"{self.get_name()}: force", hardware_id=self.port)
+        status = DiagnosticStatus(
+            name=diagnostics_status_name(self.get_fully_qualified_name(), "force"),
+            hardware_id=self.port,
+        )
         problems = []
         if state is not LinkState.OPEN:
             status.level = DiagnosticStatus.ERROR

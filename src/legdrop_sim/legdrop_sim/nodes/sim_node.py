@@ -59,6 +59,7 @@ from legdrop_daq.contract import (
     ENCODER_JOINT_STATE_TOPIC,
     FORCE,
     FORCE_WRENCH_TOPIC,
+    diagnostics_status_name,
     rclpy_qos,
 )
 from legdrop_daq.node_main import run_node
@@ -74,6 +75,7 @@ _TICK_S = 0.005
 class SimNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("sim_node", **kwargs)
+        self._status_name = diagnostics_status_name(self.get_fully_qualified_name(), "simulator")
         values = self._declare_bench_parameters()
         dashboard_rate_hz = self._declare_node_parameters()
         config = config_from_parameters(values)
@@ -242,7 +244,7 @@ class SimNode(Node):
         while self._frames and self._frames[0].t_end_s <= due + 1e-9 and budget > 0:
             budget -= 1
             frame = self._frames.popleft()
-            for topic, msg in rclpy_messages(frame, self.builder.setup.name):
+            for topic, msg in rclpy_messages(frame, self.builder.setup.name, self._status_name):
                 self._outputs[topic].publish(msg)
             self._published_until = frame.t_end_s
         assert self._batcher is not None
