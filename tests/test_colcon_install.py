@@ -74,8 +74,10 @@ def test_the_packages_install_their_files_where_ros2_finds_them(install):
         share = install / package / "share"
         assert (share / "ament_index/resource_index/packages" / package).is_file()
         assert (share / package / "package.xml").is_file()
-    # the parameter files are the packages' own, and the repository's config/ links to them
-    for package, name in (("legdrop_daq", "bench.yaml"), ("legdrop_sim", "sim.yaml")):
+    # the parameter files and the PlotJuggler layout are the packages' own, and
+    # the repository's config/ links to them
+    for package, name in (("legdrop_daq", "bench.yaml"), ("legdrop_sim", "sim.yaml"),
+                          ("legdrop_analysis", "plotjuggler_bench.xml")):  # fmt: skip
         installed = install / package / "share" / package / "config" / name
         assert installed.read_bytes() == (ROOT / "src" / package / "config" / name).read_bytes()
         assert (ROOT / "config" / name).resolve() == (ROOT / "src" / package / "config" / name)

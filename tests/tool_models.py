@@ -90,6 +90,27 @@ def plotjuggler_joint_state(
             data.number(f"{topic}/{name}/{field_name}", t, float(value))
 
 
+def plotjuggler_generic(
+    data: PlotJugglerData, topic: str, msg: Any, receive_t: float = 0.0
+) -> None:
+    """Add a message of a type without a parser of its own (e.g. WrenchStamped):
+    every numeric field is a series ``<topic>/<field>/<subfield>...``, strings
+    are text series; stamped at its header when it has one."""
+    header = getattr(msg, "header", None)
+    t = _stamp(header, receive_t) if header is not None else receive_t
+
+    def walk(prefix: str, value: Any) -> None:
+        if hasattr(value, "get_fields_and_field_types"):
+            for name in value.get_fields_and_field_types():
+                walk(f"{prefix}/{name}", getattr(value, name))
+        elif isinstance(value, str):
+            data.text(prefix, t, value)
+        elif isinstance(value, (int, float)):
+            data.number(prefix, t, float(value))
+
+    walk(topic, msg)
+
+
 @dataclass(frozen=True)
 class FoxgloveDiagnostic:
     id: str

@@ -11,6 +11,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        # the PlotJuggler layout (the repository's config/ links to it)
+        ("share/" + package_name + "/config", ["config/plotjuggler_bench.xml"]),
     ],
     # What the code imports from PyPI (and the packages below it); rclpy and
     # the message packages come from ROS 2 (apt, or the ros-jazzy-* wheels).

@@ -1,0 +1,1 @@
+../src/legdrop_analysis/config/plotjuggler_bench.xml
