@@ -108,14 +108,10 @@ def main() -> int:
 
 def run(tmp: Path, install_base: Path | None, out: Path) -> int:
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64MultiArray
 
     from legdrop_analysis.analyze import composition_table
     from legdrop_analysis.composition import compose
     from legdrop_analysis.drop_messages import figures_of, results_from_messages
-    from legdrop_daq.contract import DROP_TOPIC, RESULT_QOS, WORK_LOOP, WORK_LOOP_TOPIC, rclpy_qos
     from legdrop_daq.ros_sandbox import spin_until
     from legdrop_sim.campaign import simulate_campaign
 
@@ -124,32 +120,7 @@ def run(tmp: Path, install_base: Path | None, out: Path) -> int:
     drops, loops, clock = [], [], {"t": 0.0}
     truth = {}  # t_touch_down (stamp clock) -> true loop area
 
-    def on_drop(msg):
-        drops.append(msg)
-        f = figures_of(msg)
-        line = f"  drop {f['index']}" + (f" bounce {f['bounce']}" if f["bounce"] else "")
-        line += f" ({f['setup']}, {f['mode']}): "
-        if f["e_effective_j"] is None:
-            line += f"no lift-off, E_loading {f['e_loading_j'] * 1e3:.1f} mJ"
-        else:
-            line += (
-                f"E_effective {f['e_effective_j'] * 1e3:6.1f} mJ  (loading"
-                f" {f['e_loading_j'] * 1e3:.1f}, return {f['e_return_j'] * 1e3:.1f}),"
-                f" peak {f['peak_force_bw']:.1f} BW"
-            )
-        true = [e for t, e in truth.items() if abs(t - f["t_touch_down_s"]) < 0.05]
-        if f["bounce"] == 0 and true and true[0] is not None:
-            line += f"  [simulator's true loop {true[0] * 1e3:.1f} mJ]"
-        print(line, flush=True)
-
-    node.create_subscription(DiagnosticArray, DROP_TOPIC, on_drop, rclpy_qos(RESULT_QOS))
-    node.create_subscription(
-        Float64MultiArray, WORK_LOOP_TOPIC, lambda m: loops.append(WORK_LOOP.from_msg(m)),
-        rclpy_qos(RESULT_QOS),
-    )  # fmt: skip
-    node.create_subscription(
-        Clock, "/clock", lambda m: clock.update(t=m.clock.sec + m.clock.nanosec * 1e-9), 10
-    )
+    listen(node, drops, loops, clock, truth)
     analysis = start("analysis_node", params(use_sim_time="true"), install_base,
                      tmp / "analysis_node.log")  # fmt: skip
     recorder = start("legdrop-record", [str(tmp / "session"), "--topics", *RECORDED],
@@ -168,20 +139,9 @@ def run(tmp: Path, install_base: Path | None, out: Path) -> int:
             for d in simulate_campaign(setup, mode, trials, 0.14, seed=k).drops:
                 truth[t_next + d.t_touch_down_s] = d.e_loop_j
             expected += trials
-            sim = start(
-                "sim_node",
-                params(
-                    setup=setup,
-                    mode=mode,
-                    trials=trials,
-                    seed=k,
-                    speed=SPEED,
-                    start_time_s=repr(t_next),
-                    wait_for_subscribers=1,
-                ),
-                install_base,
-                tmp / f"sim_node_{k}.log",
-            )
+            args = params(setup=setup, mode=mode, trials=trials, seed=k, speed=SPEED,
+                          start_time_s=repr(t_next), wait_for_subscribers=1)  # fmt: skip
+            sim = start("sim_node", args, install_base, tmp / f"sim_node_{k}.log")
             spin_until([node], lambda sim=sim: sim.poll() is not None, 120.0)
             if sim.poll() != 0:
                 log = (tmp / f"sim_node_{k}.log").read_text()[-2000:]
@@ -216,6 +176,49 @@ def run(tmp: Path, install_base: Path | None, out: Path) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def listen(node, drops: list, loops: list, clock: dict, truth: dict) -> None:
+    """Subscribe the demo's node to the drops (printed as they come), the
+    work loops and the simulated clock."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray
+
+    from legdrop_analysis.drop_messages import figures_of
+    from legdrop_daq.contract import DROP_TOPIC, RESULT_QOS, WORK_LOOP, WORK_LOOP_TOPIC, rclpy_qos
+
+    def on_drop(msg):
+        drops.append(msg)
+        print(drop_line(figures_of(msg), truth), flush=True)
+
+    node.create_subscription(DiagnosticArray, DROP_TOPIC, on_drop, rclpy_qos(RESULT_QOS))
+    node.create_subscription(
+        Float64MultiArray, WORK_LOOP_TOPIC, lambda m: loops.append(WORK_LOOP.from_msg(m)),
+        rclpy_qos(RESULT_QOS),
+    )  # fmt: skip
+    node.create_subscription(
+        Clock, "/clock", lambda m: clock.update(t=m.clock.sec + m.clock.nanosec * 1e-9), 10
+    )
+
+
+def drop_line(f: dict, truth: dict[float, float | None]) -> str:
+    """One drop as the demo prints it, with the simulator's true loop area
+    beside a first contact (``truth``: touch-down stamp -> true area)."""
+    line = f"  drop {f['index']}" + (f" bounce {f['bounce']}" if f["bounce"] else "")
+    line += f" ({f['setup']}, {f['mode']}): "
+    if f["e_effective_j"] is None:
+        line += f"no lift-off, E_loading {f['e_loading_j'] * 1e3:.1f} mJ"
+    else:
+        line += (
+            f"E_effective {f['e_effective_j'] * 1e3:6.1f} mJ  (loading"
+            f" {f['e_loading_j'] * 1e3:.1f}, return {f['e_return_j'] * 1e3:.1f}),"
+            f" peak {f['peak_force_bw']:.1f} BW"
+        )
+    true = [e for t, e in truth.items() if abs(t - f["t_touch_down_s"]) < 0.05]
+    if f["bounce"] == 0 and true and true[0] is not None:
+        line += f"  [simulator's true loop {true[0] * 1e3:.1f} mJ]"
+    return line
 
 
 def figures(tmp: Path, install_base: Path | None, out: Path) -> int:

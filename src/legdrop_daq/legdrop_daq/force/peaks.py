@@ -42,27 +42,21 @@ class PeakKeeper:
 
     def add(self, rows: np.ndarray) -> list[Peak]:
         """Take force rows (N x 4, stamp order); the peaks of the windows they close."""
-        if not len(rows):
-            return []
-        t = rows[:, STAMP]
-        f = rows[:, VALUE]
-        good = np.isfinite(t) & np.isfinite(f)
-        t, f = t[good], f[good]
-        if self.every_sample:
-            return list(zip(t.tolist(), f.tolist(), strict=True))
         out: list[Peak] = []
-        windows = np.floor(t * self.rate_hz).astype(np.int64)
-        starts = np.flatnonzero(np.concatenate(([True], windows[1:] != windows[:-1])))
-        ends = np.append(starts[1:], len(t))
-        for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
-            k = a + int(np.argmax(np.abs(f[a:b])))
-            window = int(windows[a])
-            if self._window is not None and window != self._window and self._best is not None:
-                out.append(self._best)
-                self._best = None
-            self._window = window
-            if self._best is None or abs(f[k]) > abs(self._best[1]):
-                self._best = (float(t[k]), float(f[k]))
+        # (a loop in Python: batches are ten samples, where numpy's calls cost more)
+        for t, f in zip(rows[:, STAMP].tolist(), rows[:, VALUE].tolist(), strict=True):
+            if not (math.isfinite(t) and math.isfinite(f)):
+                continue
+            if self.every_sample:
+                out.append((t, f))
+                continue
+            window = math.floor(t * self.rate_hz)
+            if window != self._window:
+                if self._best is not None:
+                    out.append(self._best)
+                self._best, self._window = None, window
+            if self._best is None or abs(f) > abs(self._best[1]):
+                self._best = (t, f)
         return out
 
     def flush(self, before_s: float = math.inf) -> list[Peak]:

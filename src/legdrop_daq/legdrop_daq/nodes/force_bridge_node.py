@@ -74,6 +74,8 @@ def _time_msg(stamp_s: float) -> Time:
 
 class ForceBridgeNode(Node):
     def __init__(self, **kwargs: Any) -> None:
+        """Parameters, publishers, timers and the serial link: wiring only,
+        long because each parameter is declared here with its description."""
         super().__init__("force_bridge_node", **kwargs)
         self.port = self.declare_parameter(
             "port", "/dev/ttyACM0", ParameterDescriptor(description="the Arduino's serial port")
