@@ -143,7 +143,13 @@ def test_record_keeps_every_sample_and_the_condition(launch, tmp_path):
 def test_record_closes_the_bag_cleanly_on_sigterm(launch, tmp_path):
     out = tmp_path / "bag"
     recorder = launch("legdrop-record", str(out))
-    launch("condition_node", "--ros-args", "-p", "setup:=diaphragm")
+    condition = launch("condition_node", "--ros-args", "-p", "setup:=diaphragm")
+    # (SIGTERM once both run: on a loaded machine starting takes seconds)
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and not (
+        "recording" in recorder.output() and "condition:" in condition.output()
+    ):
+        time.sleep(0.1)
     time.sleep(2.0)
     recorder.process.send_signal(signal.SIGTERM)
     recorder.wait(timeout=30)
