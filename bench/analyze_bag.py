@@ -149,13 +149,17 @@ def offline(path: Path, data_s: float, samples: int, repeat: int, alignment: str
     )
 
 
-def live(path: Path, live_s: float, alignment: str) -> None:
+def live(
+    path: Path, live_s: float, alignment: str, node_params: tuple[str, ...] = ()
+) -> dict[str, float]:
+    """Replay into a live analysis_node (see the module doc); prints and
+    returns its CPU share (% of a core) and the number of contacts."""
     from rosbags.highlevel import AnyReader
 
     with reserve_domain_id() as lease, tempfile.TemporaryDirectory() as logs:
         os.environ.update(sandbox_env(lease.domain_id, logs))
         import rclpy
-        from diagnostic_msgs.msg import DiagnosticStatus
+        from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float64MultiArray, String
 
@@ -172,7 +176,7 @@ def live(path: Path, live_s: float, alignment: str) -> None:
 
         node_proc = subprocess.Popen(
             [str(Path(sys.executable).parent / "analysis_node"), "--ros-args", "-p",
-             f"force_alignment:={alignment}"],
+             f"force_alignment:={alignment}", *node_params],
             env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         rclpy.init()
@@ -187,8 +191,10 @@ def live(path: Path, live_s: float, alignment: str) -> None:
         }  # fmt: skip
         arrivals: list[tuple[float, dict[str, str]]] = []
         player.create_subscription(
-            DiagnosticStatus, DROP_TOPIC,
-            lambda m: arrivals.append((time.monotonic(), {kv.key: kv.value for kv in m.values})),
+            DiagnosticArray, DROP_TOPIC,
+            lambda m: arrivals.append(
+                (time.monotonic(), {kv.key: kv.value for kv in m.status[0].values})
+            ),
             rclpy_qos(RESULT_QOS),
         )  # fmt: skip
         executor = SingleThreadedExecutor()
@@ -252,7 +258,7 @@ def live(path: Path, live_s: float, alignment: str) -> None:
     walls = np.array([w for w, _ in published])
     covered = np.array([c for _, c in published])
     for arrival, values in arrivals:
-        if values.get("t_lift_off_s", "none") == "none":
+        if values.get("t_lift_off_s", "nan") in ("nan", "none"):  # no lift-off
             continue
         t_lo = float(values["t_lift_off_s"])
         stream_lat.append(float(values["stream_time_at_publish_s"]) - t_lo)
@@ -272,6 +278,7 @@ def live(path: Path, live_s: float, alignment: str) -> None:
             f"  latency after lift-off + look-ahead were published, wall time: median"
             f" {1e3 * np.median(wall_lat):.1f} ms, max {1e3 * max(wall_lat):.1f} ms"
         )
+    return {"cpu_share": share, "contacts": float(len(arrivals))}
 
 
 def main() -> int:

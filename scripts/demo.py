@@ -8,8 +8,11 @@
   force bridge and the condition node would;
 - this script listens to legdrop/drop and legdrop/work_loop, prints each
   drop's energies as the analysis publishes them next to the simulator's
-  true loop area, and at the end prints the composition table (DESIGN.md 2)
-  and writes the work-loop plots to demo-output/ (or --out).
+  true loop area, and at the end prints the composition table (DESIGN.md 2);
+- legdrop-record records the session's streams, legdrop-sim writes a bag of
+  isolated damper drops beside it, and ``legdrop-analyze --plots`` makes the
+  paper's figures of both in demo-output/ (or --out): work loops, GRF and
+  impulse, the damper's force against speed, the composition.
 
 All of it runs in a private ROS 2 session (own domain ID, discovery on this
 machine only). Exit status 0 when every simulated drop was found and
@@ -39,7 +42,16 @@ CAMPAIGN = (
     ("hydraulic_1214H", "slow", 2),
 )
 SPEED = 4.0
-NODES = {"sim_node": "legdrop_sim", "analysis_node": "legdrop_analysis"}
+#: executable -> its package (where a colcon install has it)
+NODES = {
+    "sim_node": "legdrop_sim",
+    "analysis_node": "legdrop_analysis",
+    "legdrop-record": "legdrop_daq",
+    "legdrop-sim": "legdrop_sim",
+    "legdrop-analyze": "legdrop_analysis",
+}
+#: what legdrop-record keeps of the session: the inputs of the analysis
+RECORDED = ("legdrop/encoder/samples", "legdrop/force/samples", "legdrop/condition")
 
 
 def executable(name: str, install_base: Path | None) -> Path:
@@ -49,14 +61,16 @@ def executable(name: str, install_base: Path | None) -> Path:
     return install_base / package / "lib" / package / name
 
 
-def start(name: str, args: list[str], install_base: Path | None, log: Path) -> subprocess.Popen:
+def start(
+    name: str, args: list[str], install_base: Path | None, log: Path, ros_args: bool = True
+) -> subprocess.Popen:
     path = executable(name, install_base)
     if not path.exists():
         raise FileNotFoundError(f"demo: no executable {path}")
     with open(log, "wb") as out:
         return subprocess.Popen(
-            [str(path), "--ros-args", *args], stdout=out, stderr=subprocess.STDOUT,
-            env=dict(os.environ),
+            [str(path), *(["--ros-args"] if ros_args else []), *args], stdout=out,
+            stderr=subprocess.STDOUT, env=dict(os.environ),
         )  # fmt: skip
 
 
@@ -94,16 +108,10 @@ def main() -> int:
 
 def run(tmp: Path, install_base: Path | None, out: Path) -> int:
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticStatus
-    from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64MultiArray
 
     from legdrop_analysis.analyze import composition_table
     from legdrop_analysis.composition import compose
     from legdrop_analysis.drop_messages import figures_of, results_from_messages
-    from legdrop_analysis.offline import AnalysedDrop
-    from legdrop_analysis.plots import write_plots
-    from legdrop_daq.contract import DROP_TOPIC, RESULT_QOS, WORK_LOOP, WORK_LOOP_TOPIC, rclpy_qos
     from legdrop_daq.ros_sandbox import spin_until
     from legdrop_sim.campaign import simulate_campaign
 
@@ -112,34 +120,13 @@ def run(tmp: Path, install_base: Path | None, out: Path) -> int:
     drops, loops, clock = [], [], {"t": 0.0}
     truth = {}  # t_touch_down (stamp clock) -> true loop area
 
-    def on_drop(msg):
-        drops.append(msg)
-        f = figures_of(msg)
-        line = f"  drop {f['index']}" + (f" bounce {f['bounce']}" if f["bounce"] else "")
-        line += f" ({f['setup']}, {f['mode']}): "
-        if f["e_effective_j"] is None:
-            line += f"no lift-off, E_loading {f['e_loading_j'] * 1e3:.1f} mJ"
-        else:
-            line += (
-                f"E_effective {f['e_effective_j'] * 1e3:6.1f} mJ  (loading"
-                f" {f['e_loading_j'] * 1e3:.1f}, return {f['e_return_j'] * 1e3:.1f}),"
-                f" peak {f['peak_force_bw']:.1f} BW"
-            )
-        true = [e for t, e in truth.items() if abs(t - f["t_touch_down_s"]) < 0.05]
-        if f["bounce"] == 0 and true and true[0] is not None:
-            line += f"  [simulator's true loop {true[0] * 1e3:.1f} mJ]"
-        print(line, flush=True)
-
-    node.create_subscription(DiagnosticStatus, DROP_TOPIC, on_drop, rclpy_qos(RESULT_QOS))
-    node.create_subscription(
-        Float64MultiArray, WORK_LOOP_TOPIC, lambda m: loops.append(WORK_LOOP.from_msg(m)),
-        rclpy_qos(RESULT_QOS),
-    )  # fmt: skip
-    node.create_subscription(
-        Clock, "/clock", lambda m: clock.update(t=m.clock.sec + m.clock.nanosec * 1e-9), 10
-    )
+    listen(node, drops, loops, clock, truth)
     analysis = start("analysis_node", params(use_sim_time="true"), install_base,
                      tmp / "analysis_node.log")  # fmt: skip
+    recorder = start("legdrop-record", [str(tmp / "session"), "--topics", *RECORDED],
+                     install_base, tmp / "legdrop-record.log", ros_args=False)  # fmt: skip
+    # (the recorder's subscriptions first, so that the session is whole)
+    spin_until([node], lambda: "recording" in (tmp / "legdrop-record.log").read_text(), 30.0)
     status = 0
     started = time.monotonic()
     t_next = time.time()
@@ -152,36 +139,31 @@ def run(tmp: Path, install_base: Path | None, out: Path) -> int:
             for d in simulate_campaign(setup, mode, trials, 0.14, seed=k).drops:
                 truth[t_next + d.t_touch_down_s] = d.e_loop_j
             expected += trials
-            sim = start(
-                "sim_node",
-                params(
-                    setup=setup,
-                    mode=mode,
-                    trials=trials,
-                    seed=k,
-                    speed=SPEED,
-                    start_time_s=repr(t_next),
-                    wait_for_subscribers=1,
-                ),
-                install_base,
-                tmp / f"sim_node_{k}.log",
-            )
+            args = params(setup=setup, mode=mode, trials=trials, seed=k, speed=SPEED,
+                          start_time_s=repr(t_next), wait_for_subscribers=1)  # fmt: skip
+            sim = start("sim_node", args, install_base, tmp / f"sim_node_{k}.log")
             spin_until([node], lambda sim=sim: sim.poll() is not None, 120.0)
             if sim.poll() != 0:
                 log = (tmp / f"sim_node_{k}.log").read_text()[-2000:]
                 print(f"demo: FAILED, sim_node exited with {sim.poll()}:\n{log}", file=sys.stderr)
                 return 1
             t_next = clock["t"] + 1.0
-        spin_until([node], lambda: len([d for d in drops if figures_of(d)["bounce"] == 0])
-                   >= expected, 10.0)  # fmt: skip
+
+        def complete() -> bool:  # every drop, and the work loop of each that has one
+            figures = [figures_of(d) for d in drops]
+            firsts = sum(f["bounce"] == 0 for f in figures)
+            return firsts >= expected and len(loops) >= sum(
+                bool(f["work_loop_points"]) for f in figures
+            )
+
+        spin_until([node], complete, 10.0)
         results = results_from_messages(drops, loops)
         firsts = [r for r in results if r.bounce == 0]
         print("\ncomposition (DESIGN.md 2), mean ± std (trials):")
         rows = compose(results)
         print(composition_table(rows))
-        written = write_plots(out, [AnalysedDrop("live", "", r) for r in results], rows)
-        print(f"\ndemo: work-loop plots written to {out.resolve()}:"
-              + "".join(f"\n  {p.name}" for p in written))  # fmt: skip
+        stop(recorder)
+        status = figures(tmp, install_base, out)
         if len(firsts) != expected:
             print(f"demo: FAILED, {len(firsts)} of {expected} drops analysed", file=sys.stderr)
             status = 1
@@ -189,10 +171,78 @@ def run(tmp: Path, install_base: Path | None, out: Path) -> int:
             print(f"demo: OK: {expected} simulated drops analysed live in"
                   f" {time.monotonic() - started:.0f} s")  # fmt: skip
     finally:
+        stop(recorder)
         stop(analysis)
         node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def listen(node, drops: list, loops: list, clock: dict, truth: dict) -> None:
+    """Subscribe the demo's node to the drops (printed as they come), the
+    work loops and the simulated clock."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray
+
+    from legdrop_analysis.drop_messages import figures_of
+    from legdrop_daq.contract import DROP_TOPIC, RESULT_QOS, WORK_LOOP, WORK_LOOP_TOPIC, rclpy_qos
+
+    def on_drop(msg):
+        drops.append(msg)
+        print(drop_line(figures_of(msg), truth), flush=True)
+
+    node.create_subscription(DiagnosticArray, DROP_TOPIC, on_drop, rclpy_qos(RESULT_QOS))
+    node.create_subscription(
+        Float64MultiArray, WORK_LOOP_TOPIC, lambda m: loops.append(WORK_LOOP.from_msg(m)),
+        rclpy_qos(RESULT_QOS),
+    )  # fmt: skip
+    node.create_subscription(
+        Clock, "/clock", lambda m: clock.update(t=m.clock.sec + m.clock.nanosec * 1e-9), 10
+    )
+
+
+def drop_line(f: dict, truth: dict[float, float | None]) -> str:
+    """One drop as the demo prints it, with the simulator's true loop area
+    beside a first contact (``truth``: touch-down stamp -> true area)."""
+    line = f"  drop {f['index']}" + (f" bounce {f['bounce']}" if f["bounce"] else "")
+    line += f" ({f['setup']}, {f['mode']}): "
+    if f["e_effective_j"] is None:
+        line += f"no lift-off, E_loading {f['e_loading_j'] * 1e3:.1f} mJ"
+    else:
+        line += (
+            f"E_effective {f['e_effective_j'] * 1e3:6.1f} mJ  (loading"
+            f" {f['e_loading_j'] * 1e3:.1f}, return {f['e_return_j'] * 1e3:.1f}),"
+            f" peak {f['peak_force_bw']:.1f} BW"
+        )
+    true = [e for t, e in truth.items() if abs(t - f["t_touch_down_s"]) < 0.05]
+    if f["bounce"] == 0 and true and true[0] is not None:
+        line += f"  [simulator's true loop {true[0] * 1e3:.1f} mJ]"
+    return line
+
+
+def figures(tmp: Path, install_base: Path | None, out: Path) -> int:
+    """The paper's figures of the recorded session and of isolated damper
+    drops, with legdrop-analyze --plots; 0 when it made them."""
+    runs = [
+        ("legdrop-sim", ["bag", str(tmp / "damper"), "--setup", "damper_only", "--mode", "free",
+                         "--trials", "3", "--seed", "1"]),
+        ("legdrop-analyze", [str(tmp / "session"), str(tmp / "damper"), "--damper-setup",
+                             "damper_only", "--plots", str(out), "--no-progress"]),
+    ]  # fmt: skip
+    for name, args in runs:
+        done = subprocess.run(
+            [str(executable(name, install_base)), *args], capture_output=True, text=True,
+            env=dict(os.environ), timeout=300, check=False,
+        )  # fmt: skip
+        if done.returncode != 0:
+            print(f"demo: FAILED, {name} exited with {done.returncode}:\n{done.stderr[-2000:]}",
+                  file=sys.stderr)  # fmt: skip
+            return 1
+    names = sorted(p.name for p in out.iterdir() if p.suffix in (".png", ".pdf"))
+    print(f"\ndemo: the paper's figures (legdrop-analyze --plots), in {out.resolve()}:"
+          + "".join(f"\n  {n}" for n in names))  # fmt: skip
+    return 0
 
 
 if __name__ == "__main__":

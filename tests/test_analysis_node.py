@@ -4,6 +4,7 @@ as legdrop-analyze on that bag, replay loops, run-time parameters."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -18,12 +19,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from legdrop_daq.contract import (
     BATCH_QOS,
     CONDITION_QOS,
     CONDITION_TOPIC,
+    CONTACT_QOS,
+    CONTACT_TOPIC,
     DIAGNOSTICS_TOPIC,
     DROP_TOPIC,
     ENCODER,
@@ -75,15 +79,28 @@ class Player:
                 else:
                     self.messages.append((stamp, "condition", String(data=msg.data)))
 
-    def play(self, executor) -> None:
+    def play(self, executor, real_time: bool = False) -> None:
+        start = time.monotonic()
         for k, (stamp, role, msg) in enumerate(self.messages):
+            if real_time:  # at the pace of the recording, reading all the while
+                due = start + (stamp - self.messages[0][0]) * 1e-9
+                while time.monotonic() < due:
+                    executor.spin_once(timeout_sec=max(0.0, min(0.005, due - time.monotonic())))
             clock = Clock()
             clock.clock.sec, clock.clock.nanosec = divmod(stamp, 1_000_000_000)
             self.clock.publish(clock)
             self.pubs[role].publish(msg)
-            if k % 4 == 0:
+            if k % 4 == 0 and not real_time:
                 executor.spin_once(timeout_sec=0.0)
                 time.sleep(0.002)
+
+
+def contact_rows(messages: list[JointState]) -> np.ndarray:
+    """(stamp, compression, force) of legdrop/contact messages."""
+    return np.array(
+        [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.position[0], m.effort[0])
+         for m in messages]
+    ).reshape(-1, 3)  # fmt: skip
 
 
 def offline(path: Path) -> list[dict]:
@@ -103,6 +120,20 @@ def values_of(status: DiagnosticStatus) -> dict[str, str]:
     return {kv.key: kv.value for kv in status.values}
 
 
+#: Half the step each figure is written to in a legdrop/drop message
+#: (docs/analysis.md, "Digits"): 1 uJ, 0.1 um, 1 mN, 1 us, 0.01 mm/s, 1e-4 BW.
+ROUNDING = {"_j": 0.5e-6, "_m": 0.5e-7, "_n": 0.5e-3, "_s": 0.5e-6, "_mps": 0.5e-5, "_bw": 0.5e-4}
+
+
+def rounding(key: str, figures: dict | None = None) -> float:
+    """Half the step a figure is written to: the second digit of its
+    uncertainty where it has one, else its kind's resolution."""
+    u = (figures or {}).get(key[: -len("_j")] + "_uncertainty_j") if key.endswith("_j") else None
+    if u:
+        return 0.5 * 10.0 ** (math.floor(math.log10(u)) - 1) + 1e-12
+    return next(v for unit, v in ROUNDING.items() if key.endswith(unit)) + 1e-12
+
+
 def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_node, launch, bag):
     from rclpy.executors import SingleThreadedExecutor
 
@@ -113,8 +144,8 @@ def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_n
     )
     feeder = make_node("legdrop_bag_player")
     player = Player(feeder, bag)
-    drops, loops, diagnostics = [], [], []
-    feeder.create_subscription(DiagnosticStatus, DROP_TOPIC, drops.append, rclpy_qos(RESULT_QOS))
+    drops, loops, diagnostics, contact = [], [], [], []
+    feeder.create_subscription(DiagnosticArray, DROP_TOPIC, drops.append, rclpy_qos(RESULT_QOS))
     feeder.create_subscription(
         Float64MultiArray,
         WORK_LOOP_TOPIC,
@@ -122,6 +153,7 @@ def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_n
         rclpy_qos(RESULT_QOS),
     )
     feeder.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, diagnostics.append, 10)
+    feeder.create_subscription(JointState, CONTACT_TOPIC, contact.append, rclpy_qos(CONTACT_QOS))
     executor = SingleThreadedExecutor(context=feeder.context)
     executor.add_node(feeder)
     try:
@@ -141,13 +173,14 @@ def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_n
         player.play(executor)
         player.play(executor)  # the replay loops: stamps jump back
         deadline = time.monotonic() + 30
-        # (each work loop follows its drop message: wait for the loops too)
-        while time.monotonic() < deadline and (len(drops) < 8 or len(loops) < 8):
-            executor.spin_once(timeout_sec=0.05)
-        # and for a report that counts the reset (the node reports once a
-        # second of replay time; the drops can come before such a report)
-        while time.monotonic() < deadline and not (
-            diagnostics and values_of(diagnostics[-1].status[0])["resets"] == "1"
+        # (each work loop follows its drop message: wait for the loops too,
+        # and for a health report from after the reset)
+
+        def reset_reported() -> bool:
+            return any(values_of(d.status[0]).get("resets") == "1" for d in diagnostics)
+
+        while time.monotonic() < deadline and (
+            len(drops) < 8 or len(loops) < 8 or not reset_reported()
         ):
             executor.spin_once(timeout_sec=0.05)
     finally:
@@ -156,31 +189,103 @@ def test_live_node_gives_the_offline_figures_and_survives_a_looped_replay(make_n
     assert node.wait(timeout=30) == 0, node.output()
     assert len(drops) == 8, node.output()
     assert "analysis reset" in node.output() and "jumped back" in node.output()
-    for k, status in enumerate(drops):
+    for k, array in enumerate(drops):
         want = expected[k % 4]
+        (status,) = array.status
         got = values_of(status)
+        stamp = array.header.stamp.sec + array.header.stamp.nanosec * 1e-9
+        assert abs(stamp - want["t_touch_down_s"]) < 1e-6
         assert status.hardware_id == "hydraulic"
         assert int(got["bounce"]) == want["bounce"]
-        assert status.name == f"drop {k // 2 + 1}" + (" bounce 1" if k % 2 else "")
-        for key in ENERGIES:
-            assert abs(float(got[key]) - want[key]) <= 1e-9, (k, key)
-        assert float(got["t_touch_down_s"]) == want["t_touch_down_s"]
+        assert int(got["index"]) == k // 2 + 1
+        assert status.name == ("legdrop bounce" if k % 2 else "legdrop drop")
         for key in (
+            *ENERGIES,
+            "t_touch_down_s",
             "max_compression_m",
             "peak_force_n",
             "contact_time_s",
             "touch_down_speed_mps",
             "peak_force_bw",
         ):
-            assert float(got[key]) == pytest.approx(want[key], rel=1e-12), key
-        assert got["lifted_off"] == "true" and got["mode"] == "free"
+            assert abs(float(got[key]) - want[key]) <= rounding(key, want), (k, key)
+        assert got["lifted_off"] == "1" and got["mode"] == "free"
+        # the summary: E_eff with its uncertainty, then c_max
+        e_text, u_text = status.message.split(" mJ, c_max")[0].removeprefix("E_eff ").split(" +- ")
+        assert float(u_text) == pytest.approx(want["e_effective_uncertainty_j"] * 1e3, rel=0.05)
+        assert float(e_text) == pytest.approx(want["e_effective_j"] * 1e3, abs=float(u_text) / 10)
     assert len(loops) == 8 and all(loop.shape[1] == 2 for loop in loops)
-    status = diagnostics[-1].status[0]
-    assert values_of(status)["resets"] == "1"
+    # the live work loop (played ten times faster than real time to a feeder
+    # that reads one message per spin: completeness is checked at real time
+    # below): rows of the contacts only, none deeper than the drop's
+    assert {tuple(m.name) for m in contact} == {("leg",)}
+    rows = contact_rows(contact)
+    spans = [(float(values_of(a.status[0])["t_touch_down_s"]),
+              float(values_of(a.status[0])["t_lift_off_s"]),
+              float(values_of(a.status[0])["max_compression_m"])) for a in drops]  # fmt: skip
+    assert len(rows) > 20
+    for t, c, _ in rows:
+        (c_max,) = [cm for td, lo, cm in spans if td - 2e-4 <= t <= lo][:1]
+        assert c <= c_max + 0.2e-3
+    assert reset_reported()
     # the node's latency: drops published within 100 ms of stream time after lift-off
-    for status in drops:
-        got = values_of(status)
+    for array in drops:
+        got = values_of(array.status[0])
         assert float(got["stream_time_at_publish_s"]) - float(got["t_lift_off_s"]) < 0.1
+
+
+def test_the_contact_stream_carries_every_force_sample_of_each_contact(make_node, launch, bag):
+    """legdrop/contact at real time: a row per force sample from touch-down to
+    the last sample before lift-off."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    node = launch(
+        "analysis_node", "--ros-args", "-p", "use_sim_time:=true", "-p", "force_alignment:=none"
+    )
+    feeder = make_node("legdrop_contact_listener")
+    player = Player(feeder, bag)
+    arrivals = []  # (topic, message) in arrival order
+    feeder.create_subscription(
+        JointState, CONTACT_TOPIC, lambda m: arrivals.append(("contact", m)),
+        rclpy_qos(CONTACT_QOS),
+    )  # fmt: skip
+    feeder.create_subscription(
+        DiagnosticArray, DROP_TOPIC, lambda m: arrivals.append(("drop", m)),
+        rclpy_qos(RESULT_QOS),
+    )  # fmt: skip
+    executor = SingleThreadedExecutor(context=feeder.context)
+    executor.add_node(feeder)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not (
+            player.pubs["force"].get_subscription_count() and feeder.count_publishers(DROP_TOPIC)
+        ):
+            executor.spin_once(timeout_sec=0.05)
+        settle = time.monotonic() + 2.0
+        while time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.05)
+        player.play(executor, real_time=True)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and sum(t == "drop" for t, _ in arrivals) < 4:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.remove_node(feeder)
+        executor.shutdown()
+    drops = [m for t, m in arrivals if t == "drop"]
+    assert len(drops) == 4, node.output()
+    forces = np.concatenate([FORCE.from_msg(m) for _, role, m in player.messages
+                             if role == "force"])  # fmt: skip
+    rows = contact_rows([m for t, m in arrivals if t == "contact"])
+    for array in drops:
+        got = values_of(array.status[0])
+        td, lo = float(got["t_touch_down_s"]), float(got["t_lift_off_s"])
+        mine = rows[(rows[:, 0] >= td - 2e-4) & (rows[:, 0] <= lo)]
+        # the force samples of the contact (force_alignment none: same stamps)
+        inside = forces[(forces[:, 1] > mine[0, 0]) & (forces[:, 1] < lo)]
+        assert mine[0, 1] == 0.0  # touch-down first
+        np.testing.assert_allclose(mine[1:, 0], inside[: len(mine) - 1, 1], rtol=0, atol=2e-9)
+        assert len(inside) - 2 <= len(mine) - 1 <= len(inside)
+        assert mine[:, 1].max() == pytest.approx(float(got["max_compression_m"]), abs=0.2e-3)
 
 
 def test_parameters_change_at_run_time_and_bad_values_are_refused(make_node, spin, launch):

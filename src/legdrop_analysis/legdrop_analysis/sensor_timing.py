@@ -73,6 +73,11 @@ class SensorTiming:
         self._pooled: PooledLag | None = None
         self._since_fit = 0
 
+    @property
+    def pooled_lag_s(self) -> float | None:
+        """The force lag pooled over the contacts fitted so far (None before any)."""
+        return None if self._pooled is None else self._pooled.lag_s
+
     def _wants_fit(self) -> bool:
         """Whether this contact's lag is fitted: every contact until the
         pool holds FIT_ALL accepted fits and its standard error is under

@@ -6,16 +6,22 @@ legdrop/condition, feeds every decoded batch to the
 command ``legdrop-analyze`` runs on bags, so both give the same figures),
 and publishes for each contact
 
-- legdrop/drop: a DiagnosticStatus named "drop N" ("drop N bounce k" for a
-  bounce), hardware_id the setup, level WARN when the drop was incomplete,
-  had gaps or flagged samples, values the drop's figures (index, bounce,
-  setup, orifice, mode, lifted_off, e_effective_j, e_loading_j, e_return_j,
-  max_compression_m, peak_force_n, peak_force_bw, contact_time_s,
-  touch_down_speed_mps, t_touch_down_s, ...; "none" where a figure does not
-  exist, e.g. e_effective_j without lift-off);
+- legdrop/drop: a DiagnosticArray stamped at touch-down with one status
+  named "legdrop drop" ("legdrop bounce" for a bounce), hardware_id the
+  setup, message the one-line summary, level WARN when the drop was
+  incomplete, had gaps or flagged samples, values the drop's record (the
+  keys of ``legdrop-analyze --json``; :mod:`legdrop_analysis.drop_messages`);
 - legdrop/work_loop: the M x 2 table compression_m, force_n (TD to LO),
   published right after its drop message, whose ``work_loop_points`` says
-  how many rows it has (:mod:`legdrop_analysis.drop_messages` pairs them);
+  how many rows it has;
+
+and while the leg is on the plate
+
+- legdrop/contact: a JointState per force sample, joint "leg": position =
+  compression (m), velocity = its rate (m/s), effort = force (N), one stamp:
+  the live work loop, provisional until its drop
+  (:mod:`legdrop_analysis.live_contact`); at most 1.1 x the force rate a
+  second of wall time (streams played faster are thinned, and counted);
 
 and its own health on /diagnostics once a second. Stamps come from the
 samples, so use_sim_time and bag replay need nothing special; a jump back in
@@ -34,11 +40,13 @@ force_lag_history, include_flagged (drops with incomplete samples count in
 compositions made from legdrop/drop), setup, orifice, mode
 ("" = from the condition / the touch-down speed), report_period_s,
 idle_exit_s (0 = never; otherwise finish the open contact and exit once the
-streams have been silent this long after data came).
+streams have been silent this long after data came), contact_stream (true;
+false = no legdrop/contact).
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from typing import Any
@@ -50,9 +58,12 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
+from legdrop_analysis.drop_messages import drop_message, to_rclpy
 from legdrop_analysis.filters import DEFAULT, FilterError, preset
+from legdrop_analysis.live_contact import ContactRows, LiveContact, RowBudget
 from legdrop_analysis.segmentation import (
     WARN,
     AnalysisSettings,
@@ -64,11 +75,14 @@ from legdrop_daq.contract import (
     BATCH_QOS,
     CONDITION_QOS,
     CONDITION_TOPIC,
+    CONTACT_QOS,
+    CONTACT_TOPIC,
     DIAGNOSTICS_QOS,
     DIAGNOSTICS_TOPIC,
     DROP_TOPIC,
     ENCODER,
     FORCE,
+    LEG_JOINT,
     RESULT_QOS,
     WORK_LOOP,
     WORK_LOOP_TOPIC,
@@ -76,6 +90,7 @@ from legdrop_daq.contract import (
     BatchStream,
     CdrBatches,
     ConditionError,
+    diagnostics_status_name,
     parse_condition,
     rclpy_qos,
 )
@@ -131,12 +146,13 @@ _PARAMETERS: dict[str, tuple[Any, str, str | None]] = {
         "include_flagged",
     ),
     "report_period_s": (1.0, "/diagnostics period", None),
+    "contact_stream": (True, "publish legdrop/contact, the live work loop", None),
     "idle_exit_s": (0.0, "exit once the streams are silent this long; 0 = never", None),
 }
 _INTS = ("encoder_span_samples", "force_span_samples", "force_lag_history")
 _STRINGS = ("filter_preset", "setup", "orifice", "mode", "force_alignment", "damper_setups")
 _SIGNED = ("force_lag_s",)
-_BOOLS = ("include_flagged",)
+_BOOLS = ("include_flagged", "contact_stream")
 #: a string ("auto") or a number: a ROS parameter of either type
 _TEXT_OR_NUMBER = ("encoder_internal_rate_hz",)
 
@@ -156,6 +172,9 @@ def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
             if not isinstance(value, str):
                 hint = " (ROS reads off as false: write none)" if isinstance(value, bool) else ""
                 raise ValueError(f"parameter {name} must be a string, got {value!r}{hint}")
+        elif name in _BOOLS:
+            if not isinstance(value, bool):
+                raise ValueError(f"parameter {name} must be true or false, got {value!r}")
         elif name in _INTS:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise ValueError(f"parameter {name} must be a whole number, got {value!r}")
@@ -175,27 +194,10 @@ def settings_from_parameters(values: dict[str, Any]) -> AnalysisSettings:
 
 def _text(value: Any) -> str:
     if value is None:
-        return "none"
+        return "nan"
     if isinstance(value, bool):
-        return "true" if value else "false"
+        return "1" if value else "0"
     return str(value)  # floats: the shortest text that reads back to the same number
-
-
-def drop_status(result: DropResult, extra: dict[str, Any] | None = None) -> DiagnosticStatus:
-    """The legdrop/drop message of a result."""
-    figures = result.as_dict()
-    name = f"drop {result.index}" + (f" bounce {result.bounce}" if result.bounce else "")
-    status = DiagnosticStatus(
-        level=DiagnosticStatus.WARN if result.level == WARN else DiagnosticStatus.OK,
-        name=name,
-        message=result.message,
-        hardware_id=str(figures.get("setup") or ""),
-    )
-    items = {**figures, **(extra or {})}
-    items.pop("level", None)
-    items.pop("message", None)
-    status.values = [KeyValue(key=k, value=_text(v)) for k, v in items.items()]
-    return status
 
 
 def _deserialize_batch(raw: bytes) -> Float64MultiArray:
@@ -231,9 +233,16 @@ class AnalysisNode(Node):
         self.create_subscription(
             String, CONDITION_TOPIC, self._on_condition, rclpy_qos(CONDITION_QOS)
         )
-        self._drops = self.create_publisher(DiagnosticStatus, DROP_TOPIC, rclpy_qos(RESULT_QOS))
+        self._drops = self.create_publisher(DiagnosticArray, DROP_TOPIC, rclpy_qos(RESULT_QOS))
         self._loops = self.create_publisher(
             Float64MultiArray, WORK_LOOP_TOPIC, rclpy_qos(RESULT_QOS)
+        )
+        self._live = LiveContact()
+        self._budget = RowBudget()
+        self._resets_reported = 0
+        self._contact = self.create_publisher(JointState, CONTACT_TOPIC, rclpy_qos(CONTACT_QOS))
+        self._contact_msg = JointState(
+            name=[LEG_JOINT], position=[0.0], velocity=[0.0], effort=[0.0]
         )
         self._diagnostics = self.create_publisher(
             DiagnosticArray, DIAGNOSTICS_TOPIC, rclpy_qos(DIAGNOSTICS_QOS)
@@ -301,24 +310,50 @@ class AnalysisNode(Node):
             results = self.analyser.add_encoder(table)
         else:
             results = self.analyser.add_force(table)
+        if self.get_parameter("contact_stream").value:
+            self._publish_contact(self._live.update(self.analyser))
         self._publish(results)
+
+    def _publish_contact(self, rows: ContactRows | None) -> None:
+        if rows is None:
+            return
+        thinned = self._budget.thinned
+        rows = self._budget.thin(rows, time.monotonic())
+        if self._budget.thinned and not thinned:
+            self.get_logger().warning(
+                "legdrop/contact thinned: the streams come faster than real time"
+                " (counted in /diagnostics, contact_rows_thinned)"
+            )
+        msg = self._contact_msg  # one message, refilled: publish serialises it
+        for stamp, c, rate, f in zip(
+            rows.stamp_s.tolist(),
+            rows.compression_m.tolist(),
+            rows.rate_mps.tolist(),
+            rows.force_n.tolist(),
+            strict=True,
+        ):
+            sec = math.floor(stamp)
+            msg.header.stamp.sec = sec
+            msg.header.stamp.nanosec = min(round((stamp - sec) * 1e9), 999_999_999)
+            msg.position[0], msg.velocity[0], msg.effort[0] = c, rate, f
+            self._contact.publish(msg)
 
     def _publish(self, results: list[DropResult]) -> None:
         for note in self.analyser.notes:
             self.get_logger().warning(note)
         self.analyser.notes.clear()
+        if self.analyser.resets != self._resets_reported:
+            # a reset is news: report it now, not at the next period (whose
+            # timer, on a replay's clock, waits for time to catch up again)
+            self._resets_reported = self.analyser.resets
+            self._report()
         watermark = min(self.analyser.encoder.covered_until, self.analyser.force.covered_until)
         for result in results:
-            extra: dict[str, Any] = {
-                "stream_time_at_publish_s": watermark,
-                # pairs the loop on legdrop/work_loop with this message
-                # (legdrop_analysis.drop_messages)
-                "work_loop_points": 0 if result.loop is None else len(result.loop.t),
-            }
             t_end = result.figures.get("t_lift_off_s")
             if t_end is not None:
                 self._last_latency = watermark - t_end
-            self._drops.publish(drop_status(result, extra))
+            live = {"stream_time_at_publish_s": watermark}
+            self._drops.publish(to_rclpy(drop_message(result, live)))
             if result.loop is not None:
                 self._loops.publish(WORK_LOOP.to_rclpy(result.loop.table()))
             self.published += 1
@@ -339,7 +374,10 @@ class AnalysisNode(Node):
         a = self.analyser
         array = DiagnosticArray()
         array.header.stamp = self.get_clock().now().to_msg()
-        status = DiagnosticStatus(name=f"{self.get_name()}: analysis", hardware_id="analysis")
+        status = DiagnosticStatus(
+            name=diagnostics_status_name(self.get_fully_qualified_name(), "analysis"),
+            hardware_id="analysis",
+        )
         healthy = all(s.health.intact or s.health.samples == 0 for s in (a.encoder, a.force))
         status.level = DiagnosticStatus.OK if healthy else DiagnosticStatus.WARN
         status.message = "ok" if healthy else "samples lost, repeated or rejected"
@@ -355,6 +393,7 @@ class AnalysisNode(Node):
             "encoder_span_samples": a.settings.encoder_span,
             "force_span_samples": a.settings.force_span,
             "last_latency_stream_s": self._last_latency,
+            "contact_rows_thinned": self._budget.thinned,
         }
         for series in (a.encoder, a.force):
             h = series.health
