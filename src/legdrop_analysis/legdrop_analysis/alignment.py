@@ -33,7 +33,7 @@ from legdrop_analysis.local_fit import (
     AlignmentError,
     acceleration_grid,
     local_acceleration,
-    smoothed_force,
+    smoothing_matrix,
 )
 
 __all__ = [
@@ -331,16 +331,21 @@ def _estimate(
         sel &= np.abs(tf - t_step) > s.half_width_s + 1e-3
     reach = s.max_lag_s + 1.5 * s.half_width_s + 1e-3
     near = (te >= t_first - reach) & (te <= t_end + reach)
-    tfit, ffit = tf[sel], ff[sel]
-    if s.match_force and len(tfit):
-        ffit = smoothed_force(tf, ff, np.flatnonzero(sel), s.half_width_s, s.degree)
+    rows = np.flatnonzero(sel)
+    # The fitted forces are weights @ ff: smoothed like the acceleration, or
+    # the samples themselves.
+    if s.match_force and len(rows):
+        weights = smoothing_matrix(tf, rows, s.half_width_s, s.degree)
+    else:
+        weights = np.eye(len(tf))[rows]
+    tfit, ffit = tf[sel], weights @ ff
     acc = acceleration_grid(te[near], ye[near], s.half_width_s, s.degree, s.max_gap_s)
     if acc is None:
         raise _Refused("too few position samples in the contact", len(tfit))
     # Only force samples whose acceleration is known at every lag searched
     # (a gap in the position leaves out the force samples that would need it).
     covered = acc.known(tfit - s.max_lag_s, tfit + s.max_lag_s)
-    tfit, ffit = tfit[covered], ffit[covered]
+    tfit, ffit, weights = tfit[covered], ffit[covered], weights[covered]
     left_out = 0
     best: _Search | None = None
     for _ in range(4):
@@ -359,7 +364,7 @@ def _estimate(
         if not bad.any():
             break
         left_out += int(bad.sum())
-        tfit, ffit = tfit[~bad], ffit[~bad]
+        tfit, ffit, weights = tfit[~bad], ffit[~bad], weights[~bad]
     assert best is not None
     n = len(tfit)
     if best.edge:
@@ -375,7 +380,9 @@ def _estimate(
     # Standard error from the Jacobian in (lag, offset[, mass]).
     slope = (acc.at(tfit - lag + 0.5 * acc.dt) - acc.at(tfit - lag - 0.5 * acc.dt)) / acc.dt
     cols = [-mass * slope, np.ones(n)] + ([a_at] if s.fit_mass else [])
-    std = _lag_std(np.column_stack(cols), r)
+    jac = np.column_stack(cols)
+    noise = force_noise(ff[inside])
+    std = max(_lag_std(jac, r), _lag_std_from_noise(jac, weights, noise))
     fit = {"lag_s": lag, "std_s": std, "mass_kg": mass, "offset_n": offset, "rms_n": rms}
     _judge(fit, n, mass_kg, float(np.std(ffit)), s)
     return LagFit(n_samples=n, ok=True, left_out=left_out, **fit)
@@ -411,6 +418,35 @@ class _Refused(Exception):  # noqa: N818 - an outcome, not an error
     def __init__(self, reason: str, n: int = 0, **known: float) -> None:
         super().__init__(reason)
         self.reason, self.n, self.known = reason, n, known
+
+
+def force_noise(f: np.ndarray) -> float:
+    """The white noise (N RMS) of force samples ``f`` taken at a steady
+    rate, from the robust spread of their third differences (sqrt(20)
+    times the noise; a smooth force at 1 kHz adds far less, a step is an
+    outlier the median ignores)."""
+    if len(f) < 8:
+        return math.nan
+    d3 = np.diff(np.asarray(f, dtype=np.float64), 3)
+    return 1.4826 * float(np.median(np.abs(d3 - np.median(d3)))) / math.sqrt(20.0)
+
+
+def _lag_std_from_noise(jac: np.ndarray, weights: np.ndarray, noise: float) -> float:
+    """Standard error of the first parameter of the fit from the force's
+    white noise ``noise`` alone, carried through the fit exactly: the fitted
+    forces are ``weights @ f``, so their noise has the covariance
+    noise^2 W W^T, and the parameters' the sandwich A (noise^2 W W^T) A^T
+    with A = (J^T J)^-1 J^T. Unlike the residuals' spread (a few dozen
+    smoothed, strongly correlated samples: its estimate scatters by tens of
+    percent from contact to contact), this does not depend on how the noise
+    happened to fall; the residuals still count what the model misses."""
+    if not math.isfinite(noise):
+        return 0.0
+    try:
+        a = np.linalg.solve(jac.T @ jac, jac.T)[0]
+    except np.linalg.LinAlgError:
+        return math.inf
+    return noise * float(np.linalg.norm(a @ weights))
 
 
 def _lag_std(jac: np.ndarray, r: np.ndarray) -> float:

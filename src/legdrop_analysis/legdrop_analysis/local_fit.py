@@ -166,6 +166,15 @@ def smoothed_force(
     the model F = m (y'' + g) holds between the two smoothed signals exactly
     as between the raw ones (a smooth bump summed at 1 ms steps integrates a
     smooth force to far below its noise)."""
+    return smoothing_matrix(tf, centres, half_width_s, degree) @ ff
+
+
+def smoothing_matrix(
+    tf: np.ndarray, centres: np.ndarray, half_width_s: float, degree: int
+) -> np.ndarray:
+    """The weights of :func:`smoothed_force` as a matrix (len(centres) x
+    len(tf)): the smoothed forces are ``W @ ff``, and white force noise of
+    sigma leaves them the covariance sigma^2 W W^T."""
     u, kernel = acceleration_kernel(degree)
     span = (math.ceil(half_width_s / float(np.median(np.diff(tf))))) + 1
     idx = centres[:, None] + np.arange(-span, span + 1)[None, :]
@@ -173,4 +182,7 @@ def smoothed_force(
     idx = np.clip(idx, 0, len(tf) - 1)
     x = (tf[idx] - tf[centres][:, None]) / half_width_s
     weight = np.interp(x, u, kernel, left=0.0, right=0.0) * inside
-    return np.einsum("ck,ck->c", weight, ff[idx]) / weight.sum(axis=1)
+    weight /= weight.sum(axis=1, keepdims=True)
+    w = np.zeros((len(centres), len(tf)))
+    np.add.at(w, (np.repeat(np.arange(len(centres)), idx.shape[1]), idx.ravel()), weight.ravel())
+    return w
