@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from analytic_drops import Leg, Sensors, drop_sequence, feed, sample
 
+from legdrop_analysis.alignment import LagFitSettings
 from legdrop_analysis.composition import Stat, compose
 from legdrop_analysis.filters import moving_average
 from legdrop_analysis.loop_weights import loop_weights, moving_average_transpose
@@ -185,31 +186,75 @@ def test_onset_time_std_against_the_onset_fits_scatter_over_fresh_noise():
         assert np.mean(stds) == pytest.approx(spread, rel=0.35), (accel_step, spread, np.mean(stds))
 
 
-def analytic_results(leg: Leg, sensors: Sensors, seed: int, seq=None):
+def analytic_results(leg: Leg, sensors: Sensors, seed: int, seq=None, **settings):
     seq = seq or drop_sequence(leg, drops=1, bounces=0)
     encoder, force = sample(seq, sensors, np.random.default_rng(seed))
-    results = feed(DropAnalyser(AnalysisSettings(encoder_internal_rate_hz=0.0)), encoder, force)
+    s = AnalysisSettings(**{"encoder_internal_rate_hz": 0.0, **settings})
+    results = feed(DropAnalyser(s), encoder, force)
     (first,) = [r for r in results if r.bounce == 0 and r.figures["mode"] == "free"]
     return seq, first
 
 
+#: a damped analytic drop (its force steps at touch-down by d v + F0, about
+#: 35 N of its 42 N peak) with only force noise: the encoder exact
+DAMPED = Leg(k=2000.0, d=20.0, f0=2.0)
+FORCE_NOISE_ONLY = Sensors(
+    force_noise_n=0.3, force_lsb_n=0.0, encoder_noise_m=0.0, encoder_lsb_m=0.0,
+    encoder_internal_rate_hz=0.0,
+)  # fmt: skip
+
+
 def test_force_noise_term_against_monte_carlo_of_the_same_drop():
-    # The same analytic drop (damped: its force steps at touch-down) with
-    # fresh force noise each time, the encoder exact: E_effective's scatter
-    # against the stated force-noise part (which includes lift-off moving
-    # with the last samples' noise).
-    leg = Leg(k=2000.0, d=20.0, f0=2.0)
-    sensors = Sensors(
-        force_noise_n=0.3, force_lsb_n=0.0, encoder_noise_m=0.0, encoder_lsb_m=0.0,
-        encoder_internal_rate_hz=0.0,
-    )  # fmt: skip
+    # The same analytic drop with fresh force noise each time: E_effective's
+    # scatter against the stated force-noise part (which includes lift-off
+    # moving with the last samples' noise). The force stamps are the true
+    # times (no lag): the lag fit, which the noise moves too, is left out so
+    # that only the force-noise term is judged (the lag's is the next test's).
     energies, parts = [], []
-    seq = drop_sequence(leg, drops=1, bounces=0)
+    seq = drop_sequence(DAMPED, drops=1, bounces=0)
     for seed in range(80):
-        _, r = analytic_results(leg, sensors, seed, seq)
+        _, r = analytic_results(DAMPED, FORCE_NOISE_ONLY, seed, seq, force_alignment="none")
         energies.append(r.figures["e_effective_j"])
         parts.append(r.figures["e_effective_u_force_noise_j"])
     assert np.std(energies, ddof=1) == pytest.approx(np.mean(parts), rel=0.25)
+
+
+def test_a_lag_fit_the_noise_moved_is_not_trusted_beyond_its_error():
+    # The same drop with the default settings (the force lag fitted on its
+    # one contact): its 42 N force, flat after a 35 N step, tells the lag
+    # only to about 0.1 ms under 0.3 N of noise, and the fits scatter that
+    # much (and lean late). No drop may come out beyond 3.5 of its stated
+    # uncertainty without a warning saying why.
+    seq = drop_sequence(DAMPED, drops=1, bounces=0)
+    truth = seq.truths[0].energy
+    lags, stds = [], []
+    for seed in range(80):
+        _, r = analytic_results(DAMPED, FORCE_NOISE_ONLY, seed, seq)
+        f = r.figures
+        lags.append(f["force_lag_fit_s"])
+        stds.append(f["force_lag_fit_std_s"])
+        if not r.warnings:
+            error = f["e_effective_j"] - truth
+            assert abs(error) < 3.5 * f["e_effective_uncertainty_j"], (seed, error)
+    # The fits' stated errors come from the force's noise, not from how it
+    # happened to fall: none claims a small fraction of their actual RMS
+    # error about the true lag (0), so none is accepted here (the 50 us
+    # limit); the residuals' spread alone had let a 6-sigma-off fit through.
+    rms_error = math.sqrt(np.mean(np.square(lags)))
+    assert min(stds) > 0.25 * rms_error
+    assert min(stds) > LagFitSettings().max_std_s
+
+
+def test_a_force_lag_wrong_beyond_its_error_is_warned_about():
+    # Force stamps moved by a lag 0.3 ms too large: the contact then starts
+    # before the true touch-down, where the positions cannot put it.
+    seq = drop_sequence(DAMPED, drops=1, bounces=0)
+    _, r = analytic_results(
+        DAMPED, FORCE_NOISE_ONLY, 15, seq, force_alignment="fixed", force_lag_s=3e-4
+    )
+    assert any("out of step" in w for w in r.warnings)
+    _, r = analytic_results(DAMPED, FORCE_NOISE_ONLY, 15, seq, force_alignment="none")
+    assert not r.warnings
 
 
 def test_every_drop_states_its_uncertainty_and_its_parts_add_up():

@@ -28,6 +28,7 @@ from legdrop_analysis.drop_result import DropResult
 from legdrop_analysis.settings import AnalysisSettings
 from legdrop_analysis.stream_assembly import Losses
 from legdrop_analysis.touch_down import (
+    Onset,
     OnsetError,
     extrapolate_start,
     force_rise_start,
@@ -36,7 +37,7 @@ from legdrop_analysis.touch_down import (
     locate_onset,
 )
 from legdrop_analysis.work_loop import G, WorkLoop, WorkLoopError
-from legdrop_daq.contract import Condition
+from legdrop_daq.contract import FORCE, Condition
 
 
 @dataclass(frozen=True)
@@ -46,7 +47,9 @@ class ContactSamples:
     ``te, ye``: positions at their sample times; ``tf, ff``: forces at their
     stamps minus the force lag; ``contact``: the scan's contact moved by the
     same lag; ``t0``: where the window starts (the flight before the
-    contact); ``lo_edge``: the earliest touch-down searched.
+    contact); ``lo_edge``: the earliest touch-down searched; ``lag_std_s``:
+    the standard uncertainty of the lag the force stamps were moved by (0
+    when not assessed).
     """
 
     te: np.ndarray
@@ -56,6 +59,7 @@ class ContactSamples:
     contact: Contact
     t0: float
     lo_edge: float
+    lag_std_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -121,6 +125,7 @@ def locate_touch_down(
                 flight_s=s.td_flight_s,
                 contact_s=s.td_contact_s,
             )
+    _check_onset_bound(w, onset, s, warnings)
     source = "position"
     f_start: float | None = None
     t_std = onset.t_std_s
@@ -174,6 +179,45 @@ def locate_touch_down(
         force_start=f_start,
         t_std_s=t_std,
     )
+
+
+def _check_onset_bound(
+    w: ContactSamples, onset: Onset, s: AnalysisSettings, warnings: list[str]
+) -> None:
+    """Warn when the positions put touch-down after the first contact force
+    sample, the end of the onset search: the onset found there is clamped,
+    and the force stamps, the loop and its energies are out of step with
+    the positions (a force lag wrong beyond its uncertainty). Judged by a
+    search one force period further, against the onset's and the lag's
+    standard uncertainties."""
+    t_end = w.contact.t_start
+    if onset.t < t_end - _CLAMPED_S:
+        return
+    try:
+        later = locate_onset(
+            w.te[w.te >= w.t0],
+            w.ye[w.te >= w.t0],
+            w.lo_edge,
+            t_end + 1.0 / FORCE.rate_hz,
+            flight_s=s.td_flight_s,
+            contact_s=s.td_contact_s,
+        )
+    except OnsetError:
+        return
+    u = math.hypot(later.t_std_s if math.isfinite(later.t_std_s) else 0.0, w.lag_std_s)
+    if later.t - t_end > ONSET_BOUND_SIGMAS * max(u, _CLAMPED_S):
+        warnings.append(
+            f"the positions put touch-down {(later.t - t_end) * 1e6:.0f} us after the first"
+            f" contact force sample (+- {u * 1e6:.0f} us): force and position are out of step"
+            " (the force lag is wrong?); the energies are not trustworthy"
+        )
+
+
+#: an onset this close to the end of its search is taken as clamped there (s)
+_CLAMPED_S = 2e-6
+#: how far (in standard uncertainties) the positions' touch-down may lie
+#: after the first contact force sample before the drop is warned about
+ONSET_BOUND_SIGMAS = 3.5
 
 
 def locate_lift_off(w: ContactSamples, s: AnalysisSettings, warnings: list[str]) -> float:

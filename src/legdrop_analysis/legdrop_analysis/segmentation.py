@@ -283,7 +283,8 @@ class DropAnalyser:
                 t_release=contact.t_release - lag.lag_s,
                 t_last=contact.t_last - lag.lag_s,
             )
-        return ContactSamples(te, ye, tf, ff, contact, t0, lo_edge), clock, lag
+        lag_std = lag.std_s if math.isfinite(lag.std_s) else 0.0
+        return ContactSamples(te, ye, tf, ff, contact, t0, lo_edge, lag_std), clock, lag
 
     def _analyse(self, contact: Contact) -> DropResult:
         s = self.settings
