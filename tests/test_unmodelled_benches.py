@@ -105,10 +105,6 @@ NOT_MET = {
         "mean +2.32 mJ of 152 mJ: trial 2's touch-down 277 us early (the onset fit's; its"
         " stated uncertainty holds it, error +2.91 of 5.03 mJ)"
     ),
-    "noisy_rms": (
-        "RMS 0.62 over 60 drops: the pooled force lag's stated uncertainty (12 to 170 us) is"
-        " about twice its error on these short recordings, and the lag's part dominates"
-    ),
 }
 
 
@@ -207,7 +203,6 @@ def test_noisy_drops_within_3_5_of_their_stated_uncertainty(bench):
         assert abs(s.error_j) <= 3.5 * s.uncertainty_j, (s.describe(), s.uncertainty_j)
 
 
-@xfail(NOT_MET["noisy_rms"])
 def test_noisy_error_over_uncertainty_has_an_rms_between_0_7_and_1_4(bench):
     scored = all_noisy(bench)
     assert all(s.uncertainty_j for s in scored), f"no {UNCERTAINTY}"
