@@ -14,9 +14,11 @@ from legdrop_sim.campaign import (
     simulate_campaign,
 )
 from legdrop_sim.config import SimConfig, SimConfigError, config_from_parameters
+from legdrop_sim.drop import Damper, simulate_drop
 from legdrop_sim.leg import Leg
 
-L0 = Leg().rest_length_m
+LEG = Leg()
+L0 = LEG.rest_length_m
 G = 9.81
 
 
@@ -80,9 +82,14 @@ def test_free_drop_truth_matches_the_true_trajectory(free):
         assert drop.e_impact_loop_j == pytest.approx(
             drop.e_loop_j - drop.e_cfriction_j - drop.e_viscous_j, abs=1e-12
         )
-        # 91 N s/m at the touch-down piston speed from 14 cm: the orifice law's
-        # force is below the linear damper's (0.23 J) at every slower speed
-        assert 0.12 < drop.e_viscous_j < 0.23
+        # the damper's viscous work and its return spring's energy, lost when
+        # the cable goes slack: no more than the paper's model loses with the
+        # same (linear) law, plus all the return spring holds at the deepest point
+        damper = free.setup.damper
+        linear = simulate_drop(0.14, Damper(viscous_nspm=damper.viscous_nspm)).e_dissipated_j
+        flex = LEG.beta0 - float(LEG.knee_angle(L0 - drop.max_compression_m))
+        held = LEG.damper_radius_m * flex * damper.return_n
+        assert 0.0 < drop.e_viscous_j < linear + held
         assert drop.contacts >= 2
 
 
@@ -93,7 +100,7 @@ def test_slow_drop_truth_is_a_hand_speed_press_without_impact(slow):
         assert drop.e_impact_j == 0.0
         assert drop.max_compression_m == pytest.approx(0.08, abs=0.001)
         assert drop.e_loop_j == pytest.approx(drop.e_cfriction_j + drop.e_viscous_j, abs=2e-4)
-        # at a few cm/s the 192 N s/m damper still does some work, but friction dominates
+        # at a few cm/s the 1210M's orifice still does some work, but friction dominates
         assert 0 < drop.e_viscous_j < drop.e_cfriction_j
         assert drop.t_touch_down_s < drop.t_mid_stance_s < drop.t_lift_off_s
 
@@ -138,10 +145,12 @@ def test_effects_switched_off_give_exact_samples_of_the_paper_model():
         "encoder_quantise": False, "encoder_internal_rate_hz": 0.0, "force_noise_n": 0.0,
         "force_quantise": False, "height_jitter_m": 0.0, "max_fall_s": 0.5,
         "damper_reference_speed_mps": 0.0,
+        # the paper's damper: linear, Coulomb part in flexion only, no return spring
+        "setups.hydraulic_1214H.c.viscous_nspm": 91.0, "setups.hydraulic_1214H.c.coulomb_n": 1.0,
+        "setups.hydraulic_1214H.c.return_n": 0.0,
     })  # fmt: skip
     run = simulate_campaign("hydraulic_1214H", "free", trials=1, config=config)
     (drop,) = run.drops
-    from legdrop_sim.drop import Damper, simulate_drop
 
     paper = simulate_drop(0.14, Damper(viscous_nspm=91.0, coulomb_n=1.0))
     assert drop.e_loop_j == pytest.approx(paper.e_dissipated_j, abs=1e-7)

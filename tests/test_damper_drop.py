@@ -25,7 +25,7 @@ from legdrop_analysis.damper import fit_damper
 from legdrop_analysis.offline import analyze_bags
 from legdrop_analysis.segmentation import AnalysisSettings, DropAnalyser
 from legdrop_sim.bag import write_bag
-from legdrop_sim.config import config_from_parameters
+from legdrop_sim.config import SimConfig, config_from_parameters
 from legdrop_sim.damper_drop import (
     DAMPER_SETUP,
     DamperBody,
@@ -261,7 +261,11 @@ def test_legdrop_sim_writes_a_damper_bag_that_legdrop_analyze_fits(tmp_path):
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     (truth,) = json.loads(truth_file.read_text())
-    assert truth["setup"] == DAMPER_SETUP and truth["rate_nspm"] == BODY.law.linear_nspm
+    # the damper the paper characterised alone: the 1214H at its medium orifice
+    config = SimConfig()
+    law = config.effects.damper_law(config.setup("hydraulic_1214H", "b").damper)
+    assert truth["setup"] == DAMPER_SETUP and truth["rate_nspm"] == law.linear_nspm
+    assert truth["mass_kg"] == 0.28
     assert truth["height_m"] == pytest.approx(0.05, abs=0.005)  # the damper's default height
     done = subprocess.run(
         [BIN / "legdrop-analyze", bag, "--json", "--damper-setup", DAMPER_SETUP],
@@ -271,7 +275,7 @@ def test_legdrop_sim_writes_a_damper_bag_that_legdrop_analyze_fits(tmp_path):
     (drop,) = [d for d in json.loads(done.stdout)["drops"] if d["bounce"] == 0]
     # 1 %: above four times the 0.21 % the default sensors' noise explains (above)
     assert drop["damper_rate_nspm"] == pytest.approx(truth["apparent_rate_nspm"], rel=0.01)
-    assert drop["damper_e_balance_j"] == pytest.approx(truth["e_dissipated_j"], rel=0.01)
+    assert drop["damper_e_balance_j"] == pytest.approx(truth["e_loading_j"], rel=0.01)
     slow = subprocess.run(
         [*sim, "--trials", "1", "--mode", "slow"],
         capture_output=True, text=True, env=dict(os.environ), timeout=60, check=False,

@@ -116,9 +116,10 @@ class CampaignBuilder:
         mass_kg: float | None = None,
         seed: int = 0,
         config: SimConfig | None = None,
+        orifice: str | None = None,
     ) -> None:
         self.config = config or SimConfig()
-        self.setup = setup if isinstance(setup, Setup) else self.config.setup(setup)
+        self.setup = setup if isinstance(setup, Setup) else self.config.setup(setup, orifice)
         if mode not in DROP_MODES:
             raise CampaignError(f"mode must be one of {', '.join(DROP_MODES)}, got {mode!r}")
         if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
@@ -399,16 +400,18 @@ def simulate_campaign(
     mass_kg: float | None = None,
     seed: int = 0,
     config: SimConfig | None = None,
+    orifice: str | None = None,
 ) -> Campaign:
     """Simulate ``trials`` drops of ``setup`` ("free" or "slow"); see the module doc.
 
-    ``mass_kg`` (default: the config's leg) is the drop mass; ``height_m``
-    the foot clearance of free drops; ``seed`` makes noise and scatter
-    repeatable. Raises :class:`CampaignError` (or SimConfigError) with the
+    ``orifice`` selects the setup's orifice setting (default: the one of the
+    paper's table); ``mass_kg`` (default: the config's leg) is the drop
+    mass; ``height_m`` the foot clearance of free drops; ``seed`` makes
+    noise and scatter repeatable. Raises :class:`CampaignError` (or SimConfigError) with the
     reason when the campaign cannot be simulated.
     """
     builder = CampaignBuilder(
-        setup, mode, trials, height_m, mass_kg=mass_kg, seed=seed, config=config
+        setup, mode, trials, height_m, mass_kg=mass_kg, seed=seed, config=config, orifice=orifice
     )
     encoders, forces = [], []
     for _, encoder, force in builder.run():

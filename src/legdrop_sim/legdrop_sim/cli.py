@@ -3,7 +3,8 @@
     legdrop-sim drop --height 0.14 --viscous 100 [--coulomb DC] [--json]
     legdrop-sim calibrate --target-j 0.2 --damper viscous [--height 0.14] [--json]
     legdrop-sim table [--json]
-    legdrop-sim bag OUT_DIR --setup hydraulic_1214H --mode free --trials 10 [--storage mcap]
+    legdrop-sim bag OUT_DIR --setup hydraulic_1214H [--orifice c] --mode free --trials 10
+    legdrop-sim identify [--out FILE] [--check] [--params-file FILE] [--json] [--verbose]
 
 A bad argument exits with status 2 and one line that says what is wrong; a
 bag that cannot be written exits with status 1. No tracebacks.
@@ -83,17 +84,33 @@ def _parser() -> _Parser:
         required=True,
         help="named setup, e.g. spring_only; damper_only: the damper alone (free drops)",
     )
+    bag.add_argument(
+        "--orifice",
+        help="the setup's orifice setting (default: the one of the paper's table;"
+        " damper_only: hydraulic_1214H's, default b)",
+    )
     bag.add_argument("--mode", choices=("free", "slow"), required=True)
     bag.add_argument("--trials", type=_whole, required=True)
     bag.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
     bag.add_argument(
         "--height", type=_number, help="foot clearance (m), free drops; 0.14 (damper_only: 0.05)"
     )
-    bag.add_argument("--mass", type=_number, help="drop mass (kg); damper_only: 0.3")
+    bag.add_argument("--mass", type=_number, help="drop mass (kg); damper_only: 0.28")
     bag.add_argument("--seed", type=_whole, default=0)
     bag.add_argument("--params-file", help="take the sim_node section of this parameter file")
     bag.add_argument("--start", type=_number, help="stamp of the first sample (s), default now")
     bag.add_argument("--truth", help="also write the drops' truth to this JSON file")
+
+    ident = sub.add_parser(
+        "identify", help="fit the bench's parameters to the paper's measurements"
+    )
+    ident.add_argument("--out", help="write the identified parameters to this parameter file")
+    ident.add_argument(
+        "--check", action="store_true", help="no fit: the targets beside the bench's values"
+    )
+    ident.add_argument("--params-file", help="start from the sim_node section of this file")
+    ident.add_argument("--json", action="store_true", help="print the residuals as JSON")
+    ident.add_argument("--verbose", action="store_true", help="print every fit evaluation")
     return parser
 
 
@@ -147,7 +164,7 @@ def _table(args: argparse.Namespace) -> int:
 def _bag(args: argparse.Namespace) -> int:
     from legdrop_sim.bag import BagError, write_bag
     from legdrop_sim.campaign import simulate_campaign
-    from legdrop_sim.damper_drop import DAMPER_SETUP, DamperBody, simulate_damper_campaign
+    from legdrop_sim.damper_drop import DAMPER_SETUP, ISOLATED_DAMPER, simulate_damper_campaign
 
     params: dict[str, Any] = {}
     if args.params_file:
@@ -159,8 +176,8 @@ def _bag(args: argparse.Namespace) -> int:
     alone = args.setup == DAMPER_SETUP
     if alone and args.mode != "free":
         raise UsageError(f"{DAMPER_SETUP} drops are free drops (--mode free)")
-    if not alone:
-        config.setup(args.setup)  # an unknown setup fails before any work
+    # an unknown setup or orifice fails before any work
+    config.setup(*(ISOLATED_DAMPER[:1] if alone else (args.setup,)), args.orifice)
     height = args.height if args.height is not None else (0.05 if alone else 0.14)
     if os.path.exists(args.out_dir):
         print(f"{PROG}: {args.out_dir} exists already; a bag is written to a new folder",
@@ -169,10 +186,10 @@ def _bag(args: argparse.Namespace) -> int:
     started = time.monotonic()
     print(f"{PROG}: simulating {args.trials} {args.mode} drops of {args.setup} ...", flush=True)
     if alone:
-        body = DamperBody() if args.mass is None else DamperBody(mass_kg=args.mass)
         campaign = simulate_damper_campaign(
-            body, args.trials, height, seed=args.seed, config=config
-        )
+            None, args.trials, height, seed=args.seed, config=config, orifice=args.orifice,
+            mass_kg=args.mass,
+        )  # fmt: skip
     else:
         campaign = simulate_campaign(
             args.setup,
@@ -182,6 +199,7 @@ def _bag(args: argparse.Namespace) -> int:
             mass_kg=args.mass,
             seed=args.seed,
             config=config,
+            orifice=args.orifice,
         )
     t0 = time.time() if args.start is None else args.start
     try:
@@ -208,13 +226,60 @@ def _bag(args: argparse.Namespace) -> int:
     return 0
 
 
+def _identify(args: argparse.Namespace) -> int:
+    from legdrop_sim import identify
+    from legdrop_sim.config import merged
+
+    params = merged(load_parameter_file(args.params_file) if args.params_file else {})
+    if not args.check:
+        started = time.monotonic()
+
+        def progress(line: str) -> None:
+            if args.verbose or not line.startswith(" "):
+                print(f"{PROG}: {time.monotonic() - started:6.0f} s {line.strip()}", flush=True)
+
+        params = identify.identify(params, progress)
+    rows = identify.residuals(config_from_parameters(params))
+    if args.json:
+        print(json.dumps({
+            "parameters": {k: params[k] for k in identify.identified_keys()},
+            "targets": [
+                {"key": r.target.key, "label": r.target.label, "unit": r.target.unit,
+                 "paper": r.target.paper, "model": r.model, "residual": r.residual,
+                 "tolerance": r.target.scale, "fitted": r.target.fitted,
+                 "source": r.target.source}
+                for r in rows
+            ],
+        }, indent=1))  # fmt: skip
+    else:
+        if not args.check:
+            for key in identify.identified_keys():
+                print(f"  {key:42} {params[key]:<10.4g} {identify.provenance(key)}")
+            print()
+        print(identify.format_residuals(rows))
+    if args.out:
+        try:
+            with open(args.out, "w") as f:
+                f.write(identify.parameter_file(params))
+        except OSError as exc:
+            print(f"{PROG}: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
+            return 1
+        if not args.json:
+            print(f"{PROG}: wrote {args.out}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from legdrop_sim.campaign import CampaignError
     from legdrop_sim.damper_drop import DamperDropError
+    from legdrop_sim.measurements import MeasurementError
 
     try:
         args = _parser().parse_args(argv)
-        command = {"drop": _drop, "calibrate": _calibrate, "table": _table, "bag": _bag}
+        command = {
+            "drop": _drop, "calibrate": _calibrate, "table": _table, "bag": _bag,
+            "identify": _identify,
+        }  # fmt: skip
         return command[args.command](args)
     except UsageError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
@@ -226,6 +291,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         CampaignError,
         SimConfigError,
         DamperDropError,
+        MeasurementError,
     ) as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2

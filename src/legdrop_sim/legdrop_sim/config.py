@@ -7,10 +7,10 @@ of a parameter file (config/sim.yaml), and :func:`config_from_parameters`
 turns such a mapping into the model objects. config/sim.yaml lists the same
 figures (tests/test_sim_config.py keeps them equal).
 
-Named setups (:data:`NAMED_SETUPS`) are the bench's damper set-ups; their
-coefficients are parameters too (``setups.<name>.viscous_nspm``,
-``setups.<name>.coulomb_n``). How the defaults were chosen is in README.md
-(legdrop_sim).
+Named setups (:mod:`legdrop_sim.setups`) are the bench's damper set-ups at
+their orifice settings; their dampers' figures are parameters too
+(``setups.<name>[.<orifice>].<key>``). How the defaults were identified is
+in docs/simulator.md.
 
 No ROS here.
 """
@@ -23,53 +23,24 @@ from pathlib import Path
 from typing import Any
 
 from legdrop_daq.force_channel import ForceCalibration
-from legdrop_sim.bench import BenchEffects
 from legdrop_sim.drop import Damper
+from legdrop_sim.effects import BenchEffects
 from legdrop_sim.leg import Leg
 from legdrop_sim.sensors import EncoderModel, ForceModel
+from legdrop_sim.setups import (
+    DAMPER_KEYS,
+    DEFAULT_ORIFICE,
+    NAMED_SETUPS,
+    ORIFICES,
+    SETUPS,
+    Setup,
+    by_name,
+    orifices,
+)
 
 
 class SimConfigError(ValueError):
     """A simulator parameter that is missing, unknown or out of range."""
-
-
-@dataclass(frozen=True)
-class Setup:
-    """A leg set-up on the bench: its damper, and the condition's orifice label."""
-
-    name: str
-    damper: Damper
-    description: str = ""
-    orifice: str | None = None
-
-
-#: The bench's set-ups with their default damper coefficients (README.md says why).
-NAMED_SETUPS: dict[str, Setup] = {
-    s.name: s
-    for s in (
-        Setup("spring_only", Damper(), "knee spring, no damper"),
-        Setup(
-            "diaphragm",
-            Damper(viscous_nspm=5.0, coulomb_n=0.5),
-            "pneumatic rolling-diaphragm damper and spring",
-        ),
-        Setup(
-            "hydraulic_1214H",
-            Damper(viscous_nspm=91.0, coulomb_n=1.0),
-            "hydraulic damper 1214H and spring",
-        ),
-        Setup(
-            "hydraulic_1210M",
-            Damper(viscous_nspm=192.0, coulomb_n=1.0),
-            "hydraulic damper 1210M and spring",
-        ),
-        Setup(
-            "overdamped",
-            Damper(viscous_nspm=3000.0, coulomb_n=1.0),
-            "hydraulic damper with its orifice nearly closed: stops without lift-off",
-        ),
-    )
-}
 
 
 @dataclass(frozen=True)
@@ -92,6 +63,13 @@ _FORCE = ForceModel()
 PARAMETERS: tuple[Parameter, ...] = (
     # the campaign
     _p("setup", "spring_only", "named setup: " + ", ".join(NAMED_SETUPS)),
+    _p(
+        "orifice",
+        "",
+        "orifice setting of the setup ('' = the one of the paper's table: "
+        + ", ".join(f"{k} {v}" for k, v in DEFAULT_ORIFICE.items())
+        + ")",
+    ),
     _p("mode", "free", "free (released from height_m) or slow (lowered by hand)"),
     _p("trials", 10, "number of drops"),
     _p("height_m", 0.14, "foot clearance at release, metres (free drops)"),
@@ -151,12 +129,9 @@ PARAMETERS: tuple[Parameter, ...] = (
     _p("force_rate_hz", 1000.0, "force samples per second"),
     _p("batch_period_s", 0.01, "time span of one batch"),
     *(
-        _p(f"setups.{s.name}.{key}", getattr(s.damper, key), f"{s.name}: {what}")
-        for s in NAMED_SETUPS.values()
-        for key, what in (
-            ("viscous_nspm", "damping rate, N s/m (at damper_reference_speed_mps)"),
-            ("coulomb_n", "dc, N"),
-        )
+        _p(s.parameter_prefix + key, getattr(s.damper, key), f"{s.label}: {what}")
+        for s in SETUPS
+        for key, what in DAMPER_KEYS.items()
     ),
 )
 DEFAULTS: dict[str, Any] = {p.name: p.default for p in PARAMETERS}
@@ -179,6 +154,9 @@ class SimConfig:
     encoder: EncoderModel = field(default_factory=EncoderModel)
     force: ForceModel = field(default_factory=ForceModel)
     setups: dict[str, Setup] = field(default_factory=lambda: dict(NAMED_SETUPS))
+    orifices: dict[str, dict[str, Setup]] = field(
+        default_factory=lambda: {k: dict(v) for k, v in ORIFICES.items()}
+    )
     pause_s: float = 1.0
     rest_s: float = 0.5
     height_jitter_m: float = 0.001
@@ -192,13 +170,20 @@ class SimConfig:
     force_rate_hz: float = 1000.0
     batch_period_s: float = 0.01
 
-    def setup(self, name: str) -> Setup:
-        try:
+    def setup(self, name: str, orifice: str | None = None) -> Setup:
+        """The named setup at ``orifice`` (None or '': its default orifice)."""
+        if name not in self.setups:
+            raise SimConfigError(f"unknown setup {name!r}; known setups: {', '.join(self.setups)}")
+        if not orifice:
             return self.setups[name]
-        except KeyError:
+        settings = self.orifices.get(name)
+        if not settings:
+            raise SimConfigError(f"setup {name} has no orifice settings, got orifice {orifice!r}")
+        if orifice not in settings:
             raise SimConfigError(
-                f"unknown setup {name!r}; known setups: {', '.join(self.setups)}"
-            ) from None
+                f"setup {name} has orifices {', '.join(settings)}, got {orifice!r}"
+            )
+        return settings[orifice]
 
 
 def _number(values: dict[str, Any], name: str, *, minimum: float = 0.0, positive: bool = False,
@@ -284,18 +269,15 @@ def config_from_parameters(values: dict[str, Any] | None = None) -> SimConfig:
             noise_n=_number(v, "force_noise_n"),
             quantise=_flag(v, "force_quantise"),
         )
-        setups = {
-            name: Setup(
-                name,
-                Damper(
-                    viscous_nspm=_number(v, f"setups.{name}.viscous_nspm"),
-                    coulomb_n=_number(v, f"setups.{name}.coulomb_n"),
-                ),
+        variants = [
+            Setup(
+                s.name,
+                Damper(**{k: _number(v, s.parameter_prefix + k) for k in DAMPER_KEYS}),
                 s.description,
                 s.orifice,
             )
-            for name, s in NAMED_SETUPS.items()
-        }
+            for s in SETUPS
+        ]
     except SimConfigError:
         raise
     except ValueError as exc:
@@ -305,7 +287,8 @@ def config_from_parameters(values: dict[str, Any] | None = None) -> SimConfig:
         effects=effects,
         encoder=encoder,
         force=force,
-        setups=setups,
+        setups=by_name(variants),
+        orifices=orifices(variants),
         **{k: _number(v, k) for k in ("pause_s", "rest_s", "height_jitter_m")},
         max_fall_s=_number(v, "max_fall_s", positive=True),
         **{k: _number(v, k, positive=True) for k in _POSITIVE_KEYS},

@@ -22,11 +22,14 @@ from legdrop_sim.campaign import END_HOLD_S, Campaign
 from legdrop_sim.config import Setup, SimConfig
 from legdrop_sim.damper_model import (
     DAMPER_SETUP,
+    ISOLATED_DAMPER,
+    ISOLATED_MASS_KG,
     D,
     DamperBody,
     DamperDrop,
     DamperDropError,
     DamperDropTruth,
+    damper_body,
     simulate_damper_drop,
 )
 from legdrop_sim.drop import Damper
@@ -46,14 +49,21 @@ def _move(t0: float, y0: float, y1: float, speed: float) -> tuple[float, Any]:
     return t0 + dur, hip
 
 
-def damper_setup(body: DamperBody, name: str = DAMPER_SETUP) -> Setup:
+def damper_setup(body: DamperBody, name: str = DAMPER_SETUP, orifice: str | None = None) -> Setup:
     """The campaign's setup: ``name`` with the damper's rate at the reference
-    speed and its Coulomb part (what the condition and the bag carry)."""
+    speed and its Coulomb part and return spring (what the condition and
+    the bag carry)."""
     law = body.law
     return Setup(
         name,
-        Damper(viscous_nspm=law.linear_nspm + law.quadratic_nsspm2, coulomb_n=body.coulomb_n),
+        Damper(
+            viscous_nspm=law.linear_nspm + law.quadratic_nsspm2,
+            coulomb_n=body.coulomb_n,
+            return_n=body.return_n,
+            return_npm=body.return_npm,
+        ),
         "the damper alone, dropped onto the plate",
+        orifice,
     )
 
 
@@ -65,10 +75,17 @@ def simulate_damper_campaign(
     seed: int = 0,
     config: SimConfig | None = None,
     setup: str = DAMPER_SETUP,
+    orifice: str | None = None,
+    mass_kg: float | None = None,
 ) -> Campaign:
     """``trials`` drops of the damper alone from ``height_m`` (scattered by the
     config's ``height_jitter_m``), as a :class:`Campaign` whose ``drops`` are
     :class:`DamperDropTruth`.
+
+    Without a ``body``: the damper the paper characterised alone
+    (:data:`ISOLATED_DAMPER`, at ``orifice``, default its medium one) of the
+    config's setups, of ``mass_kg`` (default 0.28 kg). The condition carries
+    the orifice.
 
     Each trial: the damper is held still for ``pause_s``, released, falls,
     strikes the plate, creeps to the end of its stroke and rests on the
@@ -80,8 +97,12 @@ def simulate_damper_campaign(
     boundary. The encoder reads the body's height (0 where it touched down),
     the force channel the plate force, with the config's sensor models.
     """
-    body = body or DamperBody()
     cfg = config or SimConfig()
+    if body is None:
+        name, medium = ISOLATED_DAMPER
+        orifice = orifice or medium
+        source = cfg.setup(name, orifice)
+        body = damper_body(source.damper, cfg.effects, mass_kg or ISOLATED_MASS_KG)
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise DamperDropError(f"trials must be a whole number >= 1, got {trials!r}")
     motion, enc_rng, force_rng = (
@@ -112,10 +133,12 @@ def simulate_damper_campaign(
     end_s = math.ceil((t + END_HOLD_S) / period - 1e-9) * period
     timeline.add(hold(t, end_s, h, 0.0))
     encoder, force = _sample_streams(timeline, cfg, end_s, enc_rng, force_rng)
-    condition = Condition(setup=setup, drop="free", mass_kg=body.mass_kg, height_m=height_m)
+    condition = Condition(
+        setup=setup, drop="free", mass_kg=body.mass_kg, height_m=height_m, orifice=orifice
+    )
     return Campaign(
         condition=condition,
-        setup=damper_setup(body, setup),
+        setup=damper_setup(body, setup, orifice),
         config=cfg,
         seed=int(seed),
         drops=truths,  # type: ignore[arg-type]  # the same campaign, a damper's truth

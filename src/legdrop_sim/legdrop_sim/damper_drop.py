@@ -8,17 +8,20 @@ in :mod:`legdrop_sim.damper_campaign`; this module re-exports both so that
 from legdrop_sim.damper_campaign import damper_setup, resampled, simulate_damper_campaign
 from legdrop_sim.damper_model import (
     DAMPER_SETUP,
+    ISOLATED_DAMPER,
+    ISOLATED_MASS_KG,
     SETTLING_END_FRACTION,
     DamperBody,
     DamperDrop,
     DamperDropError,
     DamperDropTruth,
     apparent_rate_nspm,
+    damper_body,
     simulate_damper_drop,
 )
 
 __all__ = [
-    "DAMPER_SETUP", "SETTLING_END_FRACTION", "DamperBody", "DamperDrop", "DamperDropError",
-    "DamperDropTruth", "apparent_rate_nspm", "damper_setup", "resampled",
-    "simulate_damper_campaign", "simulate_damper_drop",
+    "DAMPER_SETUP", "ISOLATED_DAMPER", "ISOLATED_MASS_KG", "SETTLING_END_FRACTION", "DamperBody",
+    "DamperDrop", "DamperDropError", "DamperDropTruth", "apparent_rate_nspm", "damper_body",
+    "damper_setup", "resampled", "simulate_damper_campaign", "simulate_damper_drop",
 ]  # fmt: skip

@@ -11,15 +11,19 @@ and the plate, in series:
   law of the bench (:class:`legdrop_sim.bench.OrificeLaw`, linear or
   orifice) plus the seal's Coulomb friction ``coulomb_n``, with true
   stick: the piston stands while the force it carries lies in the friction
-  band. The damper has no return spring: after the impact the body's
-  weight pushes the piston on at the creep speed law^-1(m g - f_c) until it
-  bottoms at ``stroke_m`` on an end stop, a spring ``stop_stiffness_npm``
-  and a damper ``stop_damping_nspm`` inside the damper, in parallel with it,
-  which stop the body ringing on the contact spring.
+  band; and its return spring in parallel (``return_n`` at full extension
+  plus ``return_npm`` per metre of stroke, 0 = none), which pushes the
+  piston out against a top stop at d = 0. After the impact the body's
+  weight pushes the piston on at the creep speed law^-1(m g - f_c - F_r)
+  until it bottoms at ``stroke_m`` on an end stop, a spring
+  ``stop_stiffness_npm`` and a damper ``stop_damping_nspm`` inside the
+  damper, in parallel with it, which stop the body ringing on the contact
+  spring; or, with a return spring stronger than the weight, the piston
+  returns and the body rises back onto the top stop.
 
 With the massless piston the force through the chain is F = k_s s, and the
-piston speed follows from it algebraically: law(u) + f_c sign(u) + stop(d,
-u) = F. The states are the body's fall x (from release, down positive) and
+piston speed follows from it algebraically: law(u) + f_c sign(u) + F_r(d) +
+stop(d, u) = F. The states are the body's fall x (from release, down positive) and
 speed v, the stroke d, and the energy dissipated by each part (viscous,
 Coulomb, end stop) as integrals of their power. The right-hand side is
 continuous in the states; its kinks (contact, the friction band's edges,
@@ -50,17 +54,24 @@ from typing import Any
 
 import numpy as np
 
-from legdrop_sim.effects import OrificeLaw
+from legdrop_sim.drop import Damper
+from legdrop_sim.effects import BenchEffects, OrificeLaw
 from legdrop_sim.piecewise import Event, IntegrationError, Phase, Phases, integrate_phase
 
 #: Condition setup of isolated damper drops.
 DAMPER_SETUP = "damper_only"
+#: The damper the paper characterised alone, at its medium orifice, and the
+#: drop mass of that characterisation (DESIGN.md 2).
+ISOLATED_DAMPER = ("hydraulic_1214H", "b")
+ISOLATED_MASS_KG = 0.28
 #: The settling slope ends where the force has fallen to this share of its peak
 #: (the default of legdrop_analysis.damper.fit_damper).
 SETTLING_END_FRACTION = 0.1
 
 # state columns
 X, V, D, W_VISCOUS, W_COULOMB, W_STOP = range(6)
+#: A returning piston is put onto its top stop this close to it (m).
+TOP_STOP_M = 1e-9
 
 
 class DamperDropError(ValueError):
@@ -79,6 +90,8 @@ class DamperBody:
     mass_kg: float = 0.3
     law: OrificeLaw = field(default_factory=lambda: OrificeLaw(linear_nspm=91.0))
     coulomb_n: float = 1.0
+    return_n: float = 0.0
+    return_npm: float = 0.0
     contact_stiffness_npm: float = 1.0e7
     stroke_m: float = 0.01
     stop_stiffness_npm: float = 2.0e5
@@ -89,6 +102,8 @@ class DamperBody:
         for name in (
             "mass_kg",
             "coulomb_n",
+            "return_n",
+            "return_npm",
             "contact_stiffness_npm",
             "stroke_m",
             "stop_stiffness_npm",
@@ -114,16 +129,21 @@ class DamperBody:
     def weight_n(self) -> float:
         return self.mass_kg * self.gravity_mps2
 
+    def return_force(self, d: float) -> float:
+        """The return spring's force (N) at stroke ``d``."""
+        return self.return_n + self.return_npm * d
+
     def piston_speed(self, force_n: float, d: float) -> tuple[float, float]:
         """(piston speed u, end-stop damping in action) when the chain carries
         ``force_n`` at stroke ``d``: law(u) + c_b u [d > stroke] + f_c sign(u)
-        = F - k_b (d - stroke)+, u = 0 inside the friction band."""
+        = F - F_r(d) - k_b (d - stroke)+, u = 0 inside the friction band and
+        on the top stop (d <= 0, pushed out)."""
         over = d - self.stroke_m
         c_b = self.stop_damping_nspm if over > 0.0 else 0.0
-        r = force_n - (self.stop_stiffness_npm * over if over > 0.0 else 0.0)
+        r = force_n - self.return_force(d) - (self.stop_stiffness_npm * over if over > 0.0 else 0.0)
         if r > self.coulomb_n:
             net = r - self.coulomb_n
-        elif r < -self.coulomb_n:
+        elif r < -self.coulomb_n and d > 0.0:
             net = r + self.coulomb_n
         else:
             return 0.0, c_b
@@ -132,6 +152,22 @@ class DamperBody:
         mag = abs(net)
         u = mag / a if q == 0.0 else 2.0 * mag / (a + math.sqrt(a * a + 4.0 * q * mag))
         return math.copysign(u, net), c_b
+
+
+def damper_body(
+    damper: Damper, effects: BenchEffects, mass_kg: float = ISOLATED_MASS_KG
+) -> DamperBody:
+    """The body of a named setup's damper dropped alone: its viscous law on the
+    bench (``effects``), seal friction and return spring; the contact, the
+    stroke and the end stop of :class:`DamperBody`'s defaults."""
+    return DamperBody(
+        mass_kg=mass_kg,
+        law=effects.damper_law(damper),
+        coulomb_n=damper.coulomb_n,
+        return_n=damper.return_n,
+        return_npm=damper.return_npm,
+        stop_damping_nspm=2.0 * 0.5 * math.sqrt(2.0e5 * mass_kg),
+    )
 
 
 def apparent_rate_nspm(body: DamperBody) -> float:
@@ -168,7 +204,10 @@ class DamperDropTruth:
     ``e_viscous_j``, ``e_cfriction_j`` (seal), ``e_stop_j`` (end stop) over
     the whole contact from touch-down to the end of the simulation;
     ``e_dissipated_j`` their sum; ``e_settling_j`` dissipated from
-    touch-down until the force has fallen to 10 % of its peak.
+    touch-down until the force has fallen to 10 % of its peak;
+    ``e_loading_j`` the work done on the plate from touch-down to the deepest
+    point, m v_TD^2 / 2 + m g c (what the analysis's energy balance
+    measures; above e_dissipated_j by what the return spring holds there).
     """
 
     trial: int
@@ -193,6 +232,7 @@ class DamperDropTruth:
     e_stop_j: float
     e_dissipated_j: float
     e_settling_j: float
+    e_loading_j: float
     energy_error_j: float
     t_end_s: float
 
@@ -239,10 +279,12 @@ class DamperDrop:
 
     def stored_j(self, s: np.ndarray) -> np.ndarray:
         b = self.body
-        over = np.maximum(s[:, D] - b.stroke_m, 0.0)
+        d = s[:, D]
+        over = np.maximum(d - b.stroke_m, 0.0)
         return (
             0.5 * b.contact_stiffness_npm * self.contact_compression(s) ** 2
             + 0.5 * b.stop_stiffness_npm * over**2
+            + d * (b.return_n + 0.5 * b.return_npm * d)
         )
 
     def mechanical_j(self, s: np.ndarray) -> np.ndarray:
@@ -296,6 +338,8 @@ class DamperDrop:
         end = self.states(self.t_end_s)
         s_td = self.states(t_td)
         s_set = self.states(t_set)
+        deepest = float(np.max(self.states(np.linspace(t_td, self.t_end_s, 20001))[:, X]))
+        v_td = float(s_td[0, V])
         return DamperDropTruth(
             trial=trial,
             setup=setup,
@@ -319,21 +363,29 @@ class DamperDrop:
             e_stop_j=float(end[0, W_STOP]),
             e_dissipated_j=float(self.dissipated_j(end)[0]),
             e_settling_j=float(self.dissipated_j(s_set)[0]),
+            e_loading_j=0.5 * b.mass_kg * v_td**2 + b.weight_n * (deepest - self.height_m),
             energy_error_j=self.energy_error_j,
             t_end_s=self.t_end_s,
         )
 
     def _settled_time(self, t_pk: float, f_pk: float) -> float:
+        """End of the settling slope: the force falls to 10 % of its peak, or
+        the body stops (a body heavier than that 10 % stands on the damper),
+        as legdrop_analysis.damper.fit_damper ends its window."""
         target = SETTLING_END_FRACTION * f_pk
+
+        def ended(t: np.ndarray) -> np.ndarray:
+            return (self.force(t) < target) | (self.states(t)[:, V] <= 0.0)
+
         grid = np.linspace(t_pk, min(self.t_end_s, t_pk + 1.0), 200001)
-        below = np.flatnonzero(self.force(grid) < target)
+        below = np.flatnonzero(ended(grid))
         if not len(below):
             raise DamperDropError("the force never fell to 10 % of its peak")
         k = int(below[0])
         lo, hi = grid[k - 1], grid[k]
         for _ in range(60):  # bisection on the dense output
             mid = 0.5 * (lo + hi)
-            if self.force(mid)[0] < target:
+            if ended(np.array([mid]))[0]:
                 hi = mid
             else:
                 lo = mid
@@ -353,7 +405,8 @@ def simulate_damper_drop(
 ) -> DamperDrop:
     """Release the damper with its rod's tip ``height_m`` above the plate and
     follow it until ``settle_s`` after its piston bottomed on the end stop or
-    stuck in its seal's friction (it rings down on the stop meanwhile), or
+    stuck in its seal's friction (it rings down on the stop meanwhile), until
+    its return spring has pushed it back onto its top stop, or
     ``max_contact_s`` after touch-down."""
     if not (isinstance(height_m, (int, float)) and math.isfinite(height_m) and height_m > 0):
         raise DamperDropError(f"a damper drop needs a height > 0 m, got {height_m!r}")
@@ -381,7 +434,9 @@ def simulate_damper_drop(
         # watched in the other direction (it must cross back).
         watch = []
         for name, fn in kinks:
-            if fired is not None and fired[0] == name:
+            if name == "top":  # only the piston coming back onto its stop is a kink
+                direction = -1.0
+            elif fired is not None and fired[0] == name:
                 direction = -fired[1]
             else:
                 direction = -1.0 if fn(t, state) > 0.0 else 1.0
@@ -406,6 +461,14 @@ def simulate_damper_drop(
             if run.fired == "bottom" or stuck:
                 t_stop = min(t_stop, t_new + settle_s)
         t, state = t_new, run.y_end
+        if run.fired == "top" and peak_found:
+            # The return spring has pushed the piston back out: the damper has
+            # settled on its top stop (the body's hop off the rod at the
+            # piston's last speed, hundredths of a millimetre, is not followed).
+            break
+        if run.fired == "top":  # on the stop: the return spring's last TOP_STOP_M go to it
+            state[W_STOP] += state[D] * body.return_force(0.0)
+            state[D] = 0.0
     else:
         raise DamperDropError("more than 10000 phases in one damper drop (chatter at a kink?)")
     events.sort()
@@ -431,6 +494,7 @@ class _Chain:
         k_s, m, g, fc = b.contact_stiffness_npm, b.mass_kg, b.gravity_mps2, b.coulomb_n
         c1, c2 = b.law.linear_nspm, b.law.quadratic_nsspm2
         stroke, k_b, c_stop = b.stroke_m, b.stop_stiffness_npm, b.stop_damping_nspm
+        r0, r1 = b.return_n, b.return_npm
 
         def rhs(_t: float, s: np.ndarray) -> list[float]:
             d = s[D]
@@ -441,9 +505,11 @@ class _Chain:
                 c_b, r = c_stop, f - k_b * over
             else:
                 c_b, r = 0.0, f
+            if r0 or r1:
+                r -= r0 + r1 * d
             if r > fc:
                 net = r - fc
-            elif r < -fc:
+            elif r < -fc and d > 0.0:  # (the top stop holds a piston pushed out)
                 net = r + fc
             else:
                 net = 0.0
@@ -467,7 +533,8 @@ class _Chain:
 
         def band_force(s: np.ndarray) -> float:
             over = s[D] - b.stroke_m
-            return self.force(s) - (b.stop_stiffness_npm * over if over > 0.0 else 0.0)
+            stop = b.stop_stiffness_npm * over if over > 0.0 else 0.0
+            return self.force(s) - stop - b.return_force(s[D])
 
         def band_high(_t: float, s: np.ndarray) -> float:
             return band_force(s) - fc
@@ -478,8 +545,15 @@ class _Chain:
         def bottom(_t: float, s: np.ndarray) -> float:
             return s[D] - b.stroke_m
 
-        return [("contact", contact), ("band_high", band_high), ("band_low", band_low),
-                ("bottom", bottom)]  # fmt: skip
+        kinks = [("contact", contact), ("band_high", band_high), ("band_low", band_low),
+                 ("bottom", bottom)]  # fmt: skip
+        if b.return_n or b.return_npm:
+
+            def top(_t: float, s: np.ndarray) -> float:
+                return s[D] - TOP_STOP_M
+
+            kinks.append(("top", top))
+        return kinks
 
     def peak(self, _t: float, s: np.ndarray) -> float:
         """F' / k_s = v - u in contact: through zero at a force peak."""

@@ -67,23 +67,50 @@ class Damper:
     - viscous_nspm: dv in N s/m, acting through the damper pulley rd:
       tau_d = dv rd^2 (-beta');
     - coulomb_n: dc in N: tau_d = dc rd while the knee flexes.
+
+    The bench's dampers (:mod:`legdrop_sim.dynamics`) have more, which the
+    paper's model here does not take: ``orifice_share``, the shape of the
+    bench's viscous law (the share of the rate ``viscous_nspm`` that its
+    quadratic, orifice part gives at the bench's reference piston speed: 0 a
+    linear damper, 1 a pure orifice; None: the bench's default shape, see
+    :meth:`legdrop_sim.effects.BenchEffects.damper_law`), and a spring that
+    returns the piston (a hydraulic damper's return spring, a pneumatic one's
+    air spring): ``return_n`` at full extension
+    plus ``return_npm`` per metre of stroke. It keeps the cable taut while
+    the knee extends slowly enough for the damper to follow.
     """
 
     viscous_nspm: float = 0.0
     coulomb_n: float = 0.0
+    orifice_share: float | None = None
+    return_n: float = 0.0
+    return_npm: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("viscous_nspm", "coulomb_n"):
+        for name in ("viscous_nspm", "coulomb_n", "orifice_share", "return_n", "return_npm"):
             value = getattr(self, name)
+            if value is None and name == "orifice_share":
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise DropError(f"damper: {name} must be a number, got {value!r}")
             if not math.isfinite(value) or value < 0.0:
                 raise DropError(f"damper: {name} must be a finite number >= 0, got {value!r}")
             object.__setattr__(self, name, float(value))
+        if self.orifice_share is not None and self.orifice_share > 1.0:
+            raise DropError(f"damper: orifice_share must lie in [0, 1], got {self.orifice_share!r}")
 
     @property
     def none(self) -> bool:
-        return self.viscous_nspm == 0.0 and self.coulomb_n == 0.0
+        return self.viscous_nspm == 0.0 and self.coulomb_n == 0.0 and not self.returns
+
+    @property
+    def returns(self) -> bool:
+        """Whether a spring returns the piston (and keeps the cable taut)."""
+        return self.return_n > 0.0 or self.return_npm > 0.0
+
+    def return_force(self, stroke_m: np.ndarray | float) -> np.ndarray | float:
+        """The return spring's force (N) at piston stroke ``stroke_m`` (>= 0)."""
+        return self.return_n + self.return_npm * stroke_m
 
 
 @dataclass(frozen=True)
@@ -289,6 +316,11 @@ def simulate_drop(
         raise DropError(f"drop: height must be a finite number >= 0 m, got {height_m!r}")
     if sample_rate_hz is not None and not (sample_rate_hz > 0.0 and math.isfinite(sample_rate_hz)):
         raise DropError(f"drop: sample rate must be > 0, got {sample_rate_hz!r}")
+    if damper.returns:
+        raise DropError(
+            "drop: the paper's model has no return spring (the bench model has:"
+            " legdrop_sim.fall.simulate_fall)"
+        )
     model = _Model(leg, damper)
     run = _DropRun(model, settings, dense=sample_rate_hz is not None)
     v_td = run.fly(h)

@@ -5,11 +5,18 @@ damper; the unsprung foot (m_foot) stands on its Hunt-Crossley pad and is
 held against the knee stop at full extension. The knee is in one of four
 modes, each a smooth right-hand side: ``OPEN`` (at or past full extension,
 on the stop), ``FLEX`` (flexing: spring, friction and damper resist),
-``EXT`` (extending: the damper's cable is slack, friction resists), and
-``STICK`` (standing: friction holds it while the torque it must carry lies
-inside the friction band). A massless foot (``foot_mass_kg = 0``) is pinned
-to a rigid plate in contact. :mod:`legdrop_sim.fall` integrates a fall mode
-by mode; dissipated energy is carried in states, one per part.
+``EXT`` (extending: the damper's cable is slack, friction resists),
+``TAUT`` (extending with the cable taut: a damper with a return spring
+follows the knee while its spring can push the piston out faster than the
+knee pulls the cable; its seal and its flow resist), and ``STICK``
+(standing: friction holds it while the torque it must carry lies inside
+the friction band). When the cable goes slack, the energy left in the
+damper's return spring is lost to the leg (the damper returns on its own,
+into its oil): it is booked as viscous loss, and taken back from it when the
+cable is taut again (the damper is assumed to have caught up by then). A
+massless foot (``foot_mass_kg = 0``) is pinned to a rigid plate in contact.
+:mod:`legdrop_sim.fall` integrates a fall mode by mode; dissipated energy is
+carried in states, one per part.
 
 No ROS here.
 """
@@ -31,15 +38,20 @@ from legdrop_sim.effects import (
 from legdrop_sim.leg import Leg
 from legdrop_sim.piecewise import Event
 
-# knee modes
-OPEN, FLEX, EXT, STICK = 0, 1, 2, 3
-MODE_NAMES = ("open", "flex", "ext", "stick")
+# knee modes (TAUT: extending with the damper's cable kept taut by its return spring)
+OPEN, FLEX, EXT, STICK, TAUT = 0, 1, 2, 3, 4
+MODE_NAMES = ("open", "flex", "ext", "stick", "taut")
+#: Modes in which the damper's cable is taut (its return spring acts on the knee).
+TAUT_MODES = (FLEX, STICK, TAUT)
 # state columns
 Y_HIP, V_HIP, Y_FOOT, V_FOOT, W_COULOMB, W_VISCOUS, W_PAD, W_STOP, W_LOOP = range(9)
 N_STATES = 9
 
 #: A foot on the pad whose oscillation energy is below this has come to rest (J).
 REST_J = 1e-12
+#: A standing knee slips when the torque it must carry leaves the friction
+#: band by this much (N m).
+SLIP_MARGIN_NM = 1e-9
 _C_MAX = 1.0 - 1e-9  # cos(beta) short of a straight or folded leg
 
 
@@ -66,6 +78,12 @@ class LegDynamics:
         self.ks = leg.spring_torsion_nm
         self.cf = effects.joint_friction_nm
         self.dc = damper.coulomb_n * leg.damper_radius_m
+        # return spring on the knee while the cable is taut: r0 + r1 (beta0 - beta)
+        self.returns = damper.returns
+        self.r0 = damper.return_n * leg.damper_radius_m
+        self.r1 = damper.return_npm * leg.damper_radius_m**2
+        # the seal resists extension too while the return spring keeps the cable taut
+        self.dc_ext = self.dc if self.returns else 0.0
         # viscous knee torque rd * F(u) at flexion rate phi, piston speed u = rd phi:
         # kv1 * phi + kv2 * phi |phi|
         law = effects.damper_law(damper)
@@ -93,6 +111,36 @@ class LegDynamics:
         beta, _ = self.knee(length)
         return self.ks * (self.beta0 - beta)
 
+    def return_torque(self, length: float) -> float:
+        """Torque of the damper's return spring on the knee (cable taut)."""
+        if not self.returns or length >= self.l0:
+            return 0.0
+        beta, _ = self.knee(length)
+        return self.r0 + self.r1 * (self.beta0 - beta)
+
+    def return_energy(self, length: float) -> float:
+        """Energy in the damper's return spring (J) at leg ``length`` (cable taut)."""
+        if not self.returns or length >= self.l0:
+            return 0.0
+        beta, _ = self.knee(length)
+        x = self.beta0 - beta
+        return x * (self.r0 + 0.5 * self.r1 * x)
+
+    def tension_torque(self, length: float, ld: float) -> float:
+        """rd times the cable's tension while the knee extends with the cable taut:
+        return spring minus seal friction minus flow; slack where it reaches 0."""
+        beta, lever = self.knee(length)
+        phi = -lever * ld
+        tau_v = phi * (self.kv1 + self.kv2 * abs(phi))
+        return self.r0 + self.r1 * (self.beta0 - beta) - self.dc + tau_v
+
+    def extension_mode(self, length: float) -> int:
+        """TAUT if the return spring keeps the cable taut as the knee starts to
+        extend from ``length``, else EXT."""
+        if self.returns and self.return_torque(length) > self.dc:
+            return TAUT
+        return EXT
+
     def pad(self, y_f: float, v_f: float) -> tuple[float, float]:
         """(pad force, pad dissipation power) of a foot at y_f moving at v_f."""
         pen = -y_f
@@ -118,12 +166,16 @@ class LegDynamics:
         beta, lever = self.knee(length)
         phi = -lever * ld  # flexion rate, -beta'
         tau_s = self.ks * (self.beta0 - beta)
+        if mode == EXT:
+            return lever * (tau_s - self.cf), -self.cf * phi, 0.0, 0.0
+        tau_r = self.r0 + self.r1 * (self.beta0 - beta) if self.returns else 0.0
+        tau_v = phi * (self.kv1 + self.kv2 * abs(phi))
         if mode == FLEX:
-            tau_v = phi * (self.kv1 + self.kv2 * abs(phi))
-            tau = tau_s + self.cf + self.dc + tau_v
+            tau = tau_s + tau_r + self.cf + self.dc + tau_v
             return lever * tau, (self.cf + self.dc) * phi, tau_v * phi, 0.0
-        # EXT
-        return lever * (tau_s - self.cf), -self.cf * phi, 0.0, 0.0
+        # TAUT: phi < 0, the flow and the seal resist the piston going out
+        tau = tau_s - self.cf + tau_r - self.dc + tau_v
+        return lever * tau, -(self.cf + self.dc) * phi, tau_v * phi, 0.0
 
     def rhs(self, mode: int, contact: bool) -> Callable[[float, np.ndarray], list[float]]:
         g, mh, mf, m = self.g, self.mh, self.mf, self.m
@@ -161,14 +213,14 @@ class LegDynamics:
         else:
             fp, _ = self.pad(s[2], s[3])
             carried = fp * self.mh / self.m
-        return carried / lever - self.spring_torque(length)
+        return carried / lever - self.spring_torque(length) - self.return_torque(length)
 
     def standstill_mode(self, s: np.ndarray, contact: bool, came_from: int) -> int:
         need = self.required_friction(s, contact)
         if need > self.cf + self.dc and came_from != FLEX:
             return FLEX
-        if need < -self.cf and came_from != EXT:
-            return EXT
+        if need < -self.cf - self.dc_ext and came_from not in (EXT, TAUT):
+            return self.extension_mode(s[0] - s[2])
         return STICK
 
     def ground_force(self, mode: int, contact: bool, s: np.ndarray) -> float:
@@ -214,10 +266,12 @@ class LegDynamics:
                 add("contact", lambda t, s: s[Y_FOOT], -1.0)
             elif mode == FLEX:
                 add("standstill", lambda t, s: s[V_HIP], 1.0)
-            elif mode == EXT:
+            elif mode in (EXT, TAUT):
                 add("standstill", lambda t, s: s[V_HIP], -1.0)
-                add("release", lambda t, s: self.leg_force(EXT, s[0], s[1])[0], -1.0)
+                add("release", lambda t, s: self.leg_force(mode, s[0], s[1])[0], -1.0)
                 add("release_l0", lambda t, s: s[Y_HIP] - l0, 1.0)
+                if mode == TAUT:
+                    add("slack", lambda t, s: self.tension_torque(s[0], s[1]), -1.0)
             return evs
         if contact:
             add("release", lambda t, s: s[Y_FOOT], 1.0)
@@ -228,11 +282,16 @@ class LegDynamics:
             add("flex", lambda t, s: (s[Y_HIP] - s[Y_FOOT]) - l0 + 1e-10, -1.0)
         elif mode == FLEX:
             add("standstill", lambda t, s: s[V_HIP] - s[V_FOOT], 1.0)
-        elif mode == EXT:
+        elif mode in (EXT, TAUT):
             add("standstill", lambda t, s: s[V_HIP] - s[V_FOOT], -1.0)
             add("stop", lambda t, s: (s[Y_HIP] - s[Y_FOOT]) - l0, 1.0)
+            if mode == TAUT:
+                add("slack", lambda t, s: self.tension_torque(s[0] - s[2], s[1] - s[3]), -1.0)
         else:  # STICK: the knee slips when the torque it must carry leaves the band
-            band_hi, band_lo = self.cf + self.dc, -self.cf
+            # (a hair outside the band, so that a knee that stopped on its
+            # edge does not slip back at once: it would stop again at once)
+            band_hi = self.cf + self.dc + SLIP_MARGIN_NM
+            band_lo = -self.cf - self.dc_ext - SLIP_MARGIN_NM
             add("slip_flex", lambda t, s: self.required_friction(s, True) - band_hi, 1.0)
             add("slip_ext", lambda t, s: self.required_friction(s, True) - band_lo, -1.0)
             if contact:
@@ -246,14 +305,17 @@ class LegDynamics:
                 add("rest", oscillation, -1.0)
         return evs
 
-    def energy(self, s: np.ndarray) -> float:
-        """Mechanical energy (J): kinetic, gravity, knee spring, stop, pad."""
+    def energy(self, s: np.ndarray, taut: bool = True) -> float:
+        """Mechanical energy (J): kinetic, gravity, knee spring, stop, pad, and
+        the damper's return spring if the cable is ``taut``."""
         y_h, v_h, y_f, v_f = s[0], s[1], s[2], s[3]
         length = y_h - y_f
         e = 0.5 * self.mh * v_h * v_h + self.mh * self.g * y_h
         e += 0.5 * self.mf * v_f * v_f + self.mf * self.g * y_f
         if length < self.l0:
             e += 0.5 * self.spring_torque(length) ** 2 / self.ks
+            if taut:
+                e += self.return_energy(length)
         elif not self.rigid:
             e += 0.5 * self.kst * (length - self.l0) ** 2
         if y_f < 0.0 and not self.rigid:

@@ -126,8 +126,8 @@ class OrificeLaw:
 class BenchEffects:
     """The bench effects beyond the ideal leg (each 0 = off, see the module doc)."""
 
-    joint_friction_nm: float = 0.03
-    foot_mass_kg: float = 0.015
+    joint_friction_nm: float = 0.0468
+    foot_mass_kg: float = 0.0118
     pad_stiffness_npm: float = 1.0e4
     pad_restitution: float = 0.5
     stop_stiffness_npm: float = 2.0e4
@@ -159,9 +159,19 @@ class BenchEffects:
         return cls(joint_friction_nm=0.0, foot_mass_kg=0.0, damper_reference_speed_mps=0.0)
 
     def damper_law(self, damper: Damper) -> OrificeLaw:
-        """The viscous law of ``damper`` on this bench."""
-        return OrificeLaw.from_rate(
-            damper.viscous_nspm, self.damper_reference_speed_mps, self.damper_laminar_speed_mps
+        """The viscous law of ``damper`` on this bench: its rate
+        ``viscous_nspm`` at ``damper_reference_speed_mps`` (0: a linear law),
+        shaped by its ``orifice_share`` or, without one, by
+        ``damper_laminar_speed_mps`` (:meth:`OrificeLaw.from_rate`)."""
+        share = damper.orifice_share
+        if share is None or self.damper_reference_speed_mps <= 0.0:
+            return OrificeLaw.from_rate(
+                damper.viscous_nspm, self.damper_reference_speed_mps, self.damper_laminar_speed_mps
+            )
+        rate = damper.viscous_nspm
+        return OrificeLaw(
+            linear_nspm=(1.0 - share) * rate,
+            quadratic_nsspm2=share * rate / self.damper_reference_speed_mps,
         )
 
     def replace(self, **changes: float) -> BenchEffects:

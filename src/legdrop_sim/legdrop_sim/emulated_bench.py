@@ -1,6 +1,6 @@
 """The whole bench without hardware: one simulated drop sequence through the real nodes.
 
-    legdrop-emulated-bench --setup S --mode free|slow --trials N [--height H]
+    legdrop-emulated-bench --setup S [--orifice O] --mode free|slow --trials N [--height H]
                            [--seed K] [--crystal-ppm P] [--truth FILE] [--ros-args ...]
 
 One campaign of the simulator (:func:`legdrop_sim.campaign.simulate_campaign`)
@@ -52,6 +52,8 @@ EMULATED_CALIBRATION = ForceCalibration(newtons_per_volt=10.0, zero_n=2.5)
 @dataclass(frozen=True)
 class EmulatedBenchConfig:
     setup: str = "spring_only"
+    #: the setup's orifice setting ("" = the one of the paper's table)
+    orifice: str = ""
     mode: str = "free"
     trials: int = 3
     height_m: float = 0.14
@@ -114,7 +116,7 @@ class EmulatedBench:
         self.log_dir = Path(log_dir or self.workdir)
         self.campaign = simulate_campaign(
             config.setup, config.mode, config.trials, config.height_m,
-            mass_kg=config.mass_kg, seed=config.seed,
+            mass_kg=config.mass_kg, seed=config.seed, orifice=config.orifice or None,
         )  # fmt: skip
         self.t0: float | None = None
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
@@ -176,8 +178,9 @@ class EmulatedBench:
             seed=cfg.seed,
         ).start()
         condition = self.campaign.condition
+        orifice = [f"orifice:={condition.orifice}"] if condition.orifice else []
         self._start(
-            "condition_node", f"setup:={condition.setup}", f"drop:={condition.drop}",
+            "condition_node", f"setup:={condition.setup}", *orifice, f"drop:={condition.drop}",
             f"height_m:={condition.height_m or 0.0}", f"mass_kg:={condition.mass_kg}",
         )  # fmt: skip
         self._start(
@@ -240,6 +243,7 @@ def main(argv: list[str] | None = None) -> int:
         description="Run one simulated campaign through the real acquisition nodes.",
     )
     parser.add_argument("--setup", default="spring_only")
+    parser.add_argument("--orifice", default="", help="the setup's orifice setting")
     parser.add_argument("--mode", choices=("free", "slow"), default="free")
     parser.add_argument("--trials", type=int, default=3)
     parser.add_argument("--height", type=float, default=0.14)
@@ -252,7 +256,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--truth", help="write the drops' truth (host-clock times) as JSON")
     args = parser.parse_args(argv)
     config = EmulatedBenchConfig(
-        setup=args.setup, mode=args.mode, trials=args.trials, height_m=args.height,
+        setup=args.setup, orifice=args.orifice, mode=args.mode, trials=args.trials,
+        height_m=args.height,
         mass_kg=args.mass, seed=args.seed, crystal_ppm=args.crystal_ppm,
         encoder_rt_priority=args.rt_priority, ros_args=tuple(ros_args),
     )  # fmt: skip
@@ -262,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"legdrop-emulated-bench: {exc}", file=sys.stderr)
         return 2
     print(
-        f"legdrop-emulated-bench: {args.trials} {args.mode} drops of {args.setup},"
+        f"legdrop-emulated-bench: {args.trials} {args.mode} drops of {bench.campaign.setup.label},"
         f" {bench.campaign.duration_s:.1f} s, starting in {config.lead_s:g} s", flush=True,
     )  # fmt: skip
     try:

@@ -229,9 +229,15 @@ def simulate_fall(
         t = run.t_end
         if run.fired is None:
             break  # reached the time limit
+        before = mode
         mode, contact, settled = _switch(
             dyn, run.fired, t, state, mode=mode, contact=contact, events=events
         )
+        if dyn.returns and (before == EXT) != (mode == EXT):
+            # the cable goes slack (the return spring's energy is lost to the
+            # leg) or taut again (the damper caught up with the knee)
+            lost = dyn.return_energy(state[Y_HIP] - state[Y_FOOT])
+            state[W_VISCOUS] += lost if mode == EXT else -lost
         if settled:
             break
         if run.fired == "contact":
@@ -301,8 +307,12 @@ def _switch(
         mode = FLEX
     elif fired == "stop":
         mode = OPEN
-    elif fired in ("slip_flex", "slip_ext"):
-        mode = FLEX if fired == "slip_flex" else EXT
+    elif fired == "slip_flex":
+        mode = FLEX
+    elif fired == "slip_ext":
+        mode = dyn.extension_mode(state[Y_HIP] - state[Y_FOOT])
+    elif fired == "slack":
+        mode = EXT
     elif fired == "standstill":
         if dyn.rigid:
             state[V_HIP] = 0.0

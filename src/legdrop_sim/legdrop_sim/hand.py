@@ -197,17 +197,34 @@ class _HeldLeg:
         self.l0 = self.dyn.l0
 
     def leg_force(self, y: np.ndarray, v: np.ndarray, flex: bool) -> tuple[np.ndarray, ...]:
-        """(leg force, Coulomb power, viscous power) at leg length y moving at v."""
+        """(leg force, Coulomb power, viscous power) at leg length y moving at v.
+
+        A damper with a return spring keeps its cable taut while the knee
+        extends as long as the spring's force exceeds the seal's and the
+        flow's (the tension stays > 0); without one the cable is slack."""
         leg, dyn = self.leg, self.dyn
         beta = leg.knee_angle(y)
         lever = leg.lever(y)
         tau_s = leg.spring_torsion_nm * (leg.beta0 - beta)
         phi = -lever * v
+        tau_v = phi * (dyn.kv1 + dyn.kv2 * np.abs(phi))
+        if dyn.returns:
+            x = leg.beta0 - beta
+            tau_r = np.where(x > 0.0, dyn.r0 + dyn.r1 * x, 0.0)
         if flex:
-            tau_v = phi * (dyn.kv1 + dyn.kv2 * np.abs(phi))
             tau = tau_s + dyn.cf + dyn.dc + tau_v
+            if dyn.returns:
+                tau = tau + tau_r
             return lever * tau, (dyn.cf + dyn.dc) * phi, tau_v * phi
-        return lever * (tau_s - dyn.cf), -dyn.cf * phi, np.zeros_like(phi)
+        if not dyn.returns:
+            return lever * (tau_s - dyn.cf), -dyn.cf * phi, np.zeros_like(phi)
+        tension = np.maximum(tau_r - dyn.dc + tau_v, 0.0)
+        taut = tension > 0.0
+        return (
+            lever * (tau_s - dyn.cf + tension),
+            -(dyn.cf + dyn.dc * taut) * phi,
+            np.where(taut, tau_v * phi, 0.0),
+        )
 
     def slip_force(self, length: float, flex: bool) -> float:
         """Ground force at which a standing knee of ``length`` starts to slip."""

@@ -4,7 +4,8 @@
         -p setup:=hydraulic_1214H -p mode:=free -p trials:=10
 
 A campaign of drops (:mod:`legdrop_sim.campaign`) set by the parameters
-``setup``, ``mode`` (free / slow), ``trials``, ``height_m``, ``mass_kg``,
+``setup``, ``orifice`` (the setup's orifice setting, '' = the one of the
+paper's table), ``mode`` (free / slow), ``trials``, ``height_m``, ``mass_kg``,
 ``seed``, ``pause_s`` (the leg held still before each drop) and every
 bench, sensor and setup figure of the sim_node section of config/sim.yaml
 (:data:`legdrop_sim.config.PARAMETERS`). It publishes, as the encoder node,
@@ -85,6 +86,7 @@ class SimNode(Node):
             mass_kg=values["mass_kg"],
             seed=values["seed"],
             config=config,
+            orifice=values["orifice"] or None,
         )
         self.config = config
         self._dashboard_rate_hz = dashboard_rate_hz
@@ -214,11 +216,11 @@ class SimNode(Node):
             cfg.batch_period_s,
             t0=t0,
             dashboard_rate_hz=self._dashboard_rate_hz,
-            status=status_function(b.setup.name, b.mode, b.trials, b.drops, cfg),
+            status=status_function(b.setup.label, b.mode, b.trials, b.drops, cfg),
         )
         self._wall0 = time.monotonic()
         self.get_logger().info(
-            f"publishing {b.trials} {b.mode} drops of {b.setup.name}"
+            f"publishing {b.trials} {b.mode} drops of {b.setup.label}"
             + (
                 f" at {self.speed:g} x real time, with /clock"
                 if self._clock_out
