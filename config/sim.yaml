@@ -100,26 +100,26 @@ sim_node:
         a:
           viscous_nspm: 192.0     # the isolated drops' upper settling rate, 192 N s/m
           orifice_share: 0.0      # linear: the isolated peaks rise no faster than the speed
-          coulomb_n: 0.121        # the isolated peaks' force at zero speed (5.02 N), split ...
+          coulomb_n: 0.122        # the isolated peaks' force at zero speed (5.02 N), split ...
           return_n: 4.9           # ... into seal and return spring by 1214H/c's row
           return_npm: 0.0         # not in the data: a constant force
         b:
           viscous_nspm: 67.3      # fitted to the isolated peaks, 45 N at 0.6, 65 N at 0.9 m/s
           orifice_share: 0.0
-          coulomb_n: 0.121
+          coulomb_n: 0.122
           return_n: 4.9
           return_npm: 0.0
         c:
-          viscous_nspm: 10.3      # fitted to hydraulic_1214H/c's E_effective 150, E_cfriction 60 mJ
+          viscous_nspm: 10.5      # fitted to hydraulic_1214H/c's E_effective 150, E_cfriction 60 mJ
           orifice_share: 0.0
-          coulomb_n: 0.121
+          coulomb_n: 0.122
           return_n: 4.9
           return_npm: 0.0
       hydraulic_1210M:
         b:
-          viscous_nspm: 241.0     # fitted to hydraulic_1210M/b's 401, 38 mJ and peak 6.3 BW
-          orifice_share: 1.0      # fitted to the same (at its bound: a pure orifice)
-          coulomb_n: 0.0          # fitted to the same (at its bound)
+          viscous_nspm: 231.0     # fitted to hydraulic_1210M/b's E_effective 401, E_cfriction 38 mJ
+          orifice_share: 1.0      # a pure orifice: its slow drops hold no room for viscous work
+          coulomb_n: 0.0          # fitted to the same (at its bound: no seal friction)
           return_n: 4.9           # the 1214H's (a damper of the same kind)
           return_npm: 0.0
       overdamped: {viscous_nspm: 3000.0, orifice_share: 0.987, coulomb_n: 1.0, return_n: 0.0, return_npm: 0.0}  # not the paper's: stops without lift-off

@@ -4,12 +4,14 @@
 - analysis_node (legdrop_analysis) runs with use_sim_time;
 - sim_node (legdrop_sim) publishes, one campaign after the other on one
   simulated clock and faster than real time (with /clock), a few free and
-  slow drops of two setups on the hardware topics, as the encoder node, the
-  force bridge and the condition node would;
+  slow drops of the paper's four setups (at the orifices of its table) on
+  the hardware topics, as the encoder node, the force bridge and the
+  condition node would;
 - this script listens to legdrop/drop and legdrop/work_loop, prints each
   drop's energies as the analysis publishes them next to the simulator's
   true loop area, and at the end prints the composition table (DESIGN.md 2)
-  and writes the work-loop plots to demo-output/ (or --out).
+  beside the paper's and writes the work-loop plots to demo-output/ (or
+  --out).
 
 All of it runs in a private ROS 2 session (own domain ID, discovery on this
 machine only). Exit status 0 when every simulated drop was found and
@@ -31,12 +33,16 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-#: (setup, mode, trials): spring_only gives E_impact, the damper E_viscous.
+#: (setup, mode, trials): spring_only gives E_impact, the dampers E_viscous.
 CAMPAIGN = (
     ("spring_only", "free", 3),
     ("spring_only", "slow", 2),
+    ("diaphragm", "free", 2),
+    ("diaphragm", "slow", 2),
     ("hydraulic_1214H", "free", 3),
     ("hydraulic_1214H", "slow", 2),
+    ("hydraulic_1210M", "free", 2),
+    ("hydraulic_1210M", "slow", 2),
 )
 SPEED = 4.0
 NODES = {"sim_node": "legdrop_sim", "analysis_node": "legdrop_analysis"}
@@ -90,6 +96,30 @@ def main() -> int:
         os.environ.update(sandbox_env(lease.domain_id, Path(tmp) / "ros_log"))
         print(f"demo: ROS_DOMAIN_ID={lease.domain_id}, discovery on this machine only", flush=True)
         return run(Path(tmp), options.install_base, options.out)
+
+
+def beside_the_paper(rows: list) -> str:
+    """The simulated composition beside the paper's table (DESIGN.md 2), mJ."""
+    from legdrop_sim.identify import PAPER_TABLE, table_tolerance_mj
+
+    names = ("e_effective", "e_cfriction", "e_impact", "e_viscous")
+    lines = ["\nbeside the paper's (mJ, simulated / paper; '!' off by more than 8 % or 5 mJ):",
+             f"  {'setup':22}" + "".join(f"{n[2:]:>18}" for n in names)]  # fmt: skip
+    for row in rows:
+        label = row.setup + (f"/{row.orifice}" if row.orifice else "")
+        paper = PAPER_TABLE.get(label)
+        if paper is None:
+            continue
+        cells = []
+        for name, p in zip(names, paper, strict=True):
+            mean = getattr(row, name).mean
+            if mean is None:
+                cells.append(f"{'-':>9} / {p:4.0f}   ")
+                continue
+            far = abs(1e3 * mean - p) > table_tolerance_mj(p)
+            cells.append(f"{1e3 * mean:9.1f} / {p:4.0f} {'!' if far else ' '} ")
+        lines.append(f"  {label:22}" + "".join(cells))
+    return "\n".join(lines)
 
 
 def run(tmp: Path, install_base: Path | None, out: Path) -> int:
@@ -179,6 +209,7 @@ def run(tmp: Path, install_base: Path | None, out: Path) -> int:
         print("\ncomposition (DESIGN.md 2), mean ± std (trials):")
         rows = compose(results)
         print(composition_table(rows))
+        print(beside_the_paper(rows))
         written = write_plots(out, [AnalysedDrop("live", "", r) for r in results], rows)
         print(f"\ndemo: work-loop plots written to {out.resolve()}:"
               + "".join(f"\n  {p.name}" for p in written))  # fmt: skip

@@ -49,6 +49,11 @@ N_STATES = 9
 
 #: A foot on the pad whose oscillation energy is below this has come to rest (J).
 REST_J = 1e-12
+#: The cable takes up the return spring's preload over this much of its
+#: travel from full extension (m): its stretch under a few newtons. Without
+#: it the preload would switch on at l0 as a step, and a foot bouncing at the
+#: knee's stop would chatter between the stop and the preload.
+RETURN_TAKE_UP_M = 1e-4
 #: A standing knee slips when the torque it must carry leaves the friction
 #: band by this much (N m).
 SLIP_MARGIN_NM = 1e-9
@@ -78,10 +83,12 @@ class LegDynamics:
         self.ks = leg.spring_torsion_nm
         self.cf = effects.joint_friction_nm
         self.dc = damper.coulomb_n * leg.damper_radius_m
-        # return spring on the knee while the cable is taut: r0 + r1 (beta0 - beta)
+        # return spring on the knee while the cable is taut: r0 + r1 (beta0 - beta),
+        # its preload taken up over the first RETURN_TAKE_UP_M of cable
         self.returns = damper.returns
         self.r0 = damper.return_n * leg.damper_radius_m
         self.r1 = damper.return_npm * leg.damper_radius_m**2
+        self.x_up = RETURN_TAKE_UP_M / leg.damper_radius_m
         # the seal resists extension too while the return spring keeps the cable taut
         self.dc_ext = self.dc if self.returns else 0.0
         # viscous knee torque rd * F(u) at flexion rate phi, piston speed u = rd phi:
@@ -116,7 +123,11 @@ class LegDynamics:
         if not self.returns or length >= self.l0:
             return 0.0
         beta, _ = self.knee(length)
-        return self.r0 + self.r1 * (self.beta0 - beta)
+        return self.return_torque_at(self.beta0 - beta)
+
+    def return_torque_at(self, x: float) -> float:
+        """The return spring's knee torque at flexion x = beta0 - beta (rad)."""
+        return self.r0 * min(x / self.x_up, 1.0) + self.r1 * x
 
     def return_energy(self, length: float) -> float:
         """Energy in the damper's return spring (J) at leg ``length`` (cable taut)."""
@@ -124,7 +135,9 @@ class LegDynamics:
             return 0.0
         beta, _ = self.knee(length)
         x = self.beta0 - beta
-        return x * (self.r0 + 0.5 * self.r1 * x)
+        up = self.x_up
+        held = 0.5 * x * x / up if x < up else x - 0.5 * up
+        return self.r0 * held + 0.5 * self.r1 * x * x
 
     def tension_torque(self, length: float, ld: float) -> float:
         """rd times the cable's tension while the knee extends with the cable taut:
@@ -132,7 +145,7 @@ class LegDynamics:
         beta, lever = self.knee(length)
         phi = -lever * ld
         tau_v = phi * (self.kv1 + self.kv2 * abs(phi))
-        return self.r0 + self.r1 * (self.beta0 - beta) - self.dc + tau_v
+        return self.return_torque_at(self.beta0 - beta) - self.dc + tau_v
 
     def extension_mode(self, length: float) -> int:
         """TAUT if the return spring keeps the cable taut as the knee starts to
@@ -168,7 +181,7 @@ class LegDynamics:
         tau_s = self.ks * (self.beta0 - beta)
         if mode == EXT:
             return lever * (tau_s - self.cf), -self.cf * phi, 0.0, 0.0
-        tau_r = self.r0 + self.r1 * (self.beta0 - beta) if self.returns else 0.0
+        tau_r = self.return_torque_at(self.beta0 - beta) if self.returns else 0.0
         tau_v = phi * (self.kv1 + self.kv2 * abs(phi))
         if mode == FLEX:
             tau = tau_s + tau_r + self.cf + self.dc + tau_v

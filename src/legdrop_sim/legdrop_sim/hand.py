@@ -210,7 +210,7 @@ class _HeldLeg:
         tau_v = phi * (dyn.kv1 + dyn.kv2 * np.abs(phi))
         if dyn.returns:
             x = leg.beta0 - beta
-            tau_r = np.where(x > 0.0, dyn.r0 + dyn.r1 * x, 0.0)
+            tau_r = np.where(x > 0.0, dyn.r0 * np.minimum(x / dyn.x_up, 1.0) + dyn.r1 * x, 0.0)
         if flex:
             tau = tau_s + dyn.cf + dyn.dc + tau_v
             if dyn.returns:

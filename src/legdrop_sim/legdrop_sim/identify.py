@@ -13,9 +13,10 @@ tolerance):
    isolated drops' upper rate (192 N s/m); its rate at orifice c and how
    that zero-speed force splits into seal friction and return spring, from
    its row of the table (150, 60 mJ);
-3. the 1210M at orifice b: rate, law shape and seal friction, from its row
-   (401, 38 mJ) and its peak force (6.3 body weights), with the 1214H's
-   return spring;
+3. the 1210M at orifice b: rate and seal friction, from its row (401, 38
+   mJ), a pure orifice law (any linear part would add viscous work to its
+   slow drops, which hold no room for it: 38 mJ is knee friction at its c*)
+   and the 1214H's return spring;
 4. the diaphragm at orifice c: rate and seal (its rolling diaphragm's
    hysteresis), from its row (100, 67 mJ).
 
@@ -29,6 +30,7 @@ No ROS here.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -94,7 +96,7 @@ def _table_targets() -> list[Target]:
 TARGETS: list[Target] = [
     *_table_targets(),
     Target("peak:hydraulic_1210M/b", "hydraulic_1210M/b peak force", 6.3, "BW",
-           "the paper: peak GRF with the 1210M", 0.63, True),
+           "the paper: peak GRF with the 1210M", 0.63, False),
     Target("peak:spring_only", "spring_only peak force", 3.15, "BW",
            "the paper: the 1210M's peak is about twice spring-only's", 0.32, False),
     Target("share:hydraulic_1214H/c", "hydraulic_1214H/c E_viscous / 560 mJ", 11.0, "%",
@@ -232,9 +234,8 @@ def _apply_1214h(p: dict[str, Any], x: np.ndarray) -> dict[str, Any]:
 def _apply_1210m(p: dict[str, Any], x: np.ndarray) -> dict[str, Any]:
     out = dict(p)
     prefix = "setups.hydraulic_1210M.b."
-    out[prefix + "viscous_nspm"], out[prefix + "orifice_share"], out[prefix + "coulomb_n"] = (
-        float(v) for v in x
-    )
+    out[prefix + "viscous_nspm"], out[prefix + "coulomb_n"] = (float(v) for v in x)
+    out[prefix + "orifice_share"] = 1.0
     # the 1210M is a damper of the same kind: the 1214H's return spring
     out[prefix + "return_n"] = p[_PREFIX_H + "c.return_n"]
     out[prefix + "return_npm"] = p[_PREFIX_H + "c.return_npm"]
@@ -292,20 +293,11 @@ STAGES: tuple[Stage, ...] = (
     ),
     Stage(
         "hydraulic_1210M: orifice b",
-        ("viscous_nspm", "orifice_share", "coulomb_n"),
-        _start(
-            *(
-                f"setups.hydraulic_1210M.b.{k}"
-                for k in ("viscous_nspm", "orifice_share", "coulomb_n")
-            )
-        ),
-        ([1.0, 0.0, 0.0], [3000.0, 1.0, 40.0]),
+        ("viscous_nspm", "coulomb_n"),
+        _start("setups.hydraulic_1210M.b.viscous_nspm", "setups.hydraulic_1210M.b.coulomb_n"),
+        ([1.0, 0.0], [3000.0, 40.0]),
         _apply_1210m,
-        (
-            "hydraulic_1210M/b:E_effective",
-            "hydraulic_1210M/b:E_cfriction",
-            "peak:hydraulic_1210M/b",
-        ),
+        ("hydraulic_1210M/b:E_effective", "hydraulic_1210M/b:E_cfriction"),
         lambda cfg: _row_values(cfg, "hydraulic_1210M/b"),
     ),
     Stage(
@@ -381,10 +373,13 @@ def identify(
     """The bench's parameters with every stage fitted in turn, starting from
     ``params`` (default: the current defaults)."""
     out = dict(DEFAULTS if params is None else params)
-    for stage in STAGES:
-        if progress:
-            progress(f"fitting {stage.name} to {', '.join(stage.targets)}")
-        out = fit_stage(stage, out, progress)
+    with warnings.catch_warnings(), np.errstate(over="ignore", invalid="ignore"):
+        # (trial steps the integrator rejects overflow on the way)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for stage in STAGES:
+            if progress:
+                progress(f"fitting {stage.name} to {', '.join(stage.targets)}")
+            out = fit_stage(stage, out, progress)
     return out
 
 
@@ -448,9 +443,9 @@ PROVENANCE: dict[str, str] = {
     "hydraulic_1214H.coulomb_n": "the isolated peaks' zero-speed force, split by 1214H/c's row",
     "hydraulic_1214H.return_n": "the isolated peaks' zero-speed force, split by 1214H/c's row",
     "hydraulic_1214H.return_npm": "not in the data: taken as a constant force",
-    "hydraulic_1210M.b.viscous_nspm": "fitted to hydraulic_1210M/b's 401, 38 mJ and 6.3 BW",
-    "hydraulic_1210M.b.orifice_share": "fitted to hydraulic_1210M/b's 401, 38 mJ and 6.3 BW",
-    "hydraulic_1210M.b.coulomb_n": "fitted to hydraulic_1210M/b's 401, 38 mJ and 6.3 BW",
+    "hydraulic_1210M.b.viscous_nspm": "fitted to hydraulic_1210M/b's 401, 38 mJ",
+    "hydraulic_1210M.b.orifice_share": "a pure orifice: its slow drops hold no viscous work",
+    "hydraulic_1210M.b.coulomb_n": "fitted to hydraulic_1210M/b's 401, 38 mJ",
     "hydraulic_1210M.b.return_n": "the 1214H's (a damper of the same kind)",
     "hydraulic_1210M.b.return_npm": "the 1214H's (a damper of the same kind)",
     "diaphragm.c.viscous_nspm": "fitted to diaphragm/c's 100, 67 mJ",
