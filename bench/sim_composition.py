@@ -122,10 +122,19 @@ def isolated_table(workdir: Path, trials: int, seed: int) -> list[str]:
         def mean(key: str, ds: list = drops) -> float:
             return sum(d[key] for d in ds) / len(ds) if ds else math.nan
 
+        v_td = sum(speeds) / len(speeds)
+        if not drops:
+            firsts = [d for d in out["drops"] if d["bounce"] == 0]
+            why = "; ".join(sorted({d["message"] for d in firsts}))
+            lines.append(f"{orifice:8} {100 * height:5.1f}cm {v_td:5.2f} m/s  no damper fit"
+                         f" ({why or 'no settling slope'})   {paper}")  # fmt: skip
+            continue
+        clipped = any("flagged force sample" in d["message"] for d in drops)
         lines.append(
-            f"{orifice:8} {100 * height:5.1f}cm {sum(speeds) / len(speeds):5.2f} m/s"
+            f"{orifice:8} {100 * height:5.1f}cm {v_td:5.2f} m/s"
             f" {mean('peak_force_n'):7.1f} N {mean('damper_rate_nspm'):7.1f} N s/m"
             f" {1e3 * mean('damper_e_dissipated_j'):7.1f} mJ   {paper}"
+            + ("  (the peak beyond the force channel's rail)" if clipped else "")
         )
     return lines
 

@@ -256,7 +256,7 @@ def test_orifice_law_has_the_setups_rate_as_its_least_squares_slope():
 
 def test_the_orifice_damper_does_almost_no_work_at_hand_speed():
     # 192 N s/m: the paper's linear law loses several mJ in a slow press, the
-    # orifice law (default) a small fraction of the 2 mJ issue 4 allows
+    # orifice law (default) a small fraction of the 2 mJ the composition allows
     linear = _slow_viscous_work(0.03, BenchEffects(damper_reference_speed_mps=0.0))
     orifice = _slow_viscous_work(0.03, BenchEffects())
     assert linear > 0.005

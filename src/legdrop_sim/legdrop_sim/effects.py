@@ -39,7 +39,7 @@ from legdrop_sim.drop import Damper
 #: Piston speed at which a named setup's damping rate holds (m/s): the damper's
 #: piston speed at touch-down of the reference drop, from h0 = 14 cm:
 #: sqrt(2 g h0) = 1.657 m/s at the hip, times rd * d(beta)/dy at l0 =
-#: 0.02 m * 11.62 rad/m. README.md (legdrop_sim) says why.
+#: 0.02 m * 11.62 rad/m (docs/simulator.md).
 REFERENCE_PISTON_SPEED_MPS = 0.385
 
 
