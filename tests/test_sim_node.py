@@ -89,11 +89,12 @@ def model_of(**campaign) -> object:
     return simulate_campaign(
         campaign["setup"], "free", campaign["trials"], 0.14, seed=campaign["seed"],
         config=config_from_parameters(params | {"pause_s": campaign["pause_s"]}),
+        orifice=campaign.get("orifice"),
     )  # fmt: skip
 
 
 def test_a_second_node_receives_ten_seconds_of_the_models_streams(make_node, spin, launch):
-    campaign = {"setup": "hydraulic_1214H", "trials": 2, "seed": 3, "pause_s": 1.5}
+    campaign = {"setup": "hydraulic_1214H", "orifice": "a", "trials": 2, "seed": 3, "pause_s": 1.5}
     model = model_of(**campaign)
     assert model.duration_s >= 10.0
     receiver = make_node("legdrop_sim_receiver")
@@ -102,7 +103,7 @@ def test_a_second_node_receives_ten_seconds_of_the_models_streams(make_node, spi
         "sim_node", "--ros-args", "--params-file", str(SIM_YAML),
         "-p", f"setup:={campaign['setup']}", "-p", f"trials:={campaign['trials']}",
         "-p", f"seed:={campaign['seed']}", "-p", f"pause_s:={campaign['pause_s']}",
-        "-p", "wait_for_subscribers:=1",
+        "-p", f"orifice:={campaign['orifice']}", "-p", "wait_for_subscribers:=1",
     )  # fmt: skip
     n_enc, n_frc = 80000, 10000  # ten seconds
     assert spin(
@@ -125,7 +126,8 @@ def test_a_second_node_receives_ten_seconds_of_the_models_streams(make_node, spi
     # real time: ten seconds of data take ten seconds to come
     assert got.arrivals[n_enc // 80 - 1] - got.arrivals[0] > 9.0
 
-    assert parse_condition(got.conditions[0]).setup == "hydraulic_1214H"
+    condition = parse_condition(got.conditions[0])
+    assert (condition.setup, condition.orifice) == ("hydraulic_1214H", "a")
     assert json.loads(got.conditions[0])["drop"] == "free"
     assert len(got.joint) >= 900 and len(got.wrench) >= 900
     assert got.joint[0].name == [SLIDER_JOINT]
@@ -180,6 +182,9 @@ def test_bad_parameter_stops_the_node_with_one_line(launch):
     out = node.output()
     assert "sim_node: unknown setup 'hydraulic_9999'" in out
     assert "Traceback" not in out
+    node = launch("sim_node", "--ros-args", "-p", "setup:=hydraulic_1214H", "-p", "orifice:=z")
+    assert node.wait(timeout=30) == 2
+    assert "hydraulic_1214H has orifices a, b, c, got 'z'" in node.output()
     node = launch("sim_node", "--ros-args", "-p", "joint_friction_nm:=-1.0")
     assert node.wait(timeout=30) == 2
     assert "joint_friction_nm must be >= 0" in node.output()

@@ -410,10 +410,8 @@ def simulate_damper_drop(
     ``max_contact_s`` after touch-down."""
     if not (isinstance(height_m, (int, float)) and math.isfinite(height_m) and height_m > 0):
         raise DamperDropError(f"a damper drop needs a height > 0 m, got {height_m!r}")
-    chain = _Chain(body, float(height_m))
-    g = body.gravity_mps2
-    rhs = chain.rhs()
-    kinks = chain.kinks()
+    chain, g = _Chain(body, float(height_m)), body.gravity_mps2
+    rhs, kinks = chain.rhs(), chain.kinks()
     peak = Event("peak", chain.peak, -1.0, terminal=False)
 
     # free fall in closed form to touch-down
