@@ -7,7 +7,9 @@ phase by phase), ``piecewise`` (phases of solve_ivp ended by events),
 free fall through its bounces), ``hand`` (the leg moved by hand),
 ``truth`` (the true figures of a drop); ``damper_model`` and
 ``damper_campaign`` (the damper alone); ``sensors`` (AS5311, force
-channel), ``config`` (parameters and named setups), ``timeline`` and
+channel), ``setups`` (the named setups at their orifices), ``config``
+(parameters), ``measurements`` and ``identify`` (the bench's answers to the
+paper's measurements, and its parameters fitted to them), ``timeline`` and
 ``campaign`` (drops with streams and truth:
 :func:`legdrop_sim.campaign.simulate_campaign`), ``publication`` (batches
 and dashboards as plain values). Adapters: ``messages`` (rclpy / rosbags
