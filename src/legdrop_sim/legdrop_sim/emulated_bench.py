@@ -119,6 +119,7 @@ class EmulatedBench:
             mass_kg=config.mass_kg, seed=config.seed, orifice=config.orifice or None,
         )  # fmt: skip
         self.t0: float | None = None
+        self._force_grid: tuple[np.ndarray, np.ndarray] | None = None
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
         self.standin: ArduinoStandIn | None = None
         self._rng = np.random.default_rng(config.seed + 1)
@@ -149,7 +150,13 @@ class EmulatedBench:
     # -- running
 
     def _force_at(self, t_host: float) -> float:
-        force = float(self.ground_force(t_host)[0])
+        # the stand-in asks once per sample, in real time: from the force
+        # sampled beforehand on the trajectory's grid (20 us at 50 kHz, which
+        # resolves the foot's impact pulse of milliseconds to a milli-newton),
+        # not from the model (a fraction of a millisecond per call)
+        assert self.t0 is not None and self._force_grid is not None
+        t, f = self._force_grid
+        force = float(np.interp(t_host - self.t0, t, f))
         return force + float(self._rng.normal(0.0, self.config.force_noise_n))
 
     def _start(self, name: str, *params: str) -> None:
@@ -164,6 +171,9 @@ class EmulatedBench:
 
     def start(self) -> EmulatedBench:
         cfg = self.config
+        grid = np.arange(0.0, self.campaign.duration_s + 1.0 / cfg.trajectory_rate_hz,
+                         1.0 / cfg.trajectory_rate_hz)  # fmt: skip
+        self._force_grid = (grid, self.campaign.ground_force(grid))
         self.t0 = time.time() + cfg.lead_s
         trajectory = self.workdir / "hip_height.npz"
         write_trajectory(self.campaign, trajectory, cfg.trajectory_rate_hz)
