@@ -80,12 +80,13 @@ class DamperDropError(ValueError):
 
 @dataclass(frozen=True)
 class DamperBody:
-    """The damper on its own (see the module doc). Defaults: a small hydraulic
-    damper of 0.3 kg with the linear 91 N s/m of hydraulic_1214H and 1 N of
-    seal friction; none of the other figures is a measurement:
-    ``contact_stiffness_npm`` 1e7 N/m (a steel rod and a stiff plate; a load
-    cell that gives 0.1 mm at 100 N would be 1e6), a 10 mm stroke, and an end
-    stop of 2e5 N/m damped at a damping ratio of 0.5 on the body's mass."""
+    """The damper on its own (see the module doc). Defaults: a generic small
+    hydraulic damper of 0.3 kg, linear 91 N s/m, 1 N of seal friction and no
+    return spring (the named setups' dampers come from :func:`damper_body`);
+    none of the other figures is a measurement: ``contact_stiffness_npm``
+    1e7 N/m (a steel rod and a stiff plate; a load cell that gives 0.1 mm at
+    100 N would be 1e6), a 10 mm stroke, and an end stop of 2e5 N/m damped at
+    a damping ratio of 0.5 on the body's mass."""
 
     mass_kg: float = 0.3
     law: OrificeLaw = field(default_factory=lambda: OrificeLaw(linear_nspm=91.0))
