@@ -1,6 +1,6 @@
 """The whole bench without hardware: one simulated drop sequence through the real nodes.
 
-    legdrop-emulated-bench --setup S --mode free|slow --trials N [--height H]
+    legdrop-emulated-bench --setup S [--orifice O] --mode free|slow --trials N [--height H]
                            [--seed K] [--crystal-ppm P] [--truth FILE] [--ros-args ...]
 
 One campaign of the simulator (:func:`legdrop_sim.campaign.simulate_campaign`)
@@ -57,6 +57,8 @@ _READY = {"condition_node": "condition:", "encoder_node": "sampling", "force_bri
 @dataclass(frozen=True)
 class EmulatedBenchConfig:
     setup: str = "spring_only"
+    #: the setup's orifice setting ("" = the one of the paper's table)
+    orifice: str = ""
     mode: str = "free"
     trials: int = 3
     height_m: float = 0.14
@@ -131,9 +133,10 @@ class EmulatedBench:
         self.log_dir = Path(log_dir or self.workdir)
         self.campaign = simulate_campaign(
             config.setup, config.mode, config.trials, config.height_m,
-            mass_kg=config.mass_kg, seed=config.seed,
+            mass_kg=config.mass_kg, seed=config.seed, orifice=config.orifice or None,
         )  # fmt: skip
         self.t0: float | None = None
+        self._force_grid: tuple[np.ndarray, np.ndarray] | None = None
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
         self.standin: ArduinoStandIn | None = None
         self._rng = np.random.default_rng(config.seed + 1)
@@ -164,7 +167,13 @@ class EmulatedBench:
     # -- running
 
     def _force_at(self, t_host: np.ndarray) -> np.ndarray:
-        force = self.ground_force(t_host)
+        # from the force sampled beforehand on the trajectory's grid (20 us at
+        # 50 kHz, which resolves the foot's impact pulse of milliseconds to a
+        # milli-newton), not from the model (a fraction of a millisecond per
+        # sample): the stand-in asks for a burst of samples at a time
+        assert self.t0 is not None and self._force_grid is not None
+        t, f = self._force_grid
+        force = np.interp(np.asarray(t_host, dtype=np.float64) - self.t0, t, f)
         return force + self._rng.normal(0.0, self.config.force_noise_n, np.shape(force))
 
     def _start(self, name: str, *params: str) -> None:
@@ -181,6 +190,9 @@ class EmulatedBench:
 
     def start(self) -> EmulatedBench:
         cfg = self.config
+        grid = np.arange(0.0, self.campaign.duration_s + 1.0 / cfg.trajectory_rate_hz,
+                         1.0 / cfg.trajectory_rate_hz)  # fmt: skip
+        self._force_grid = (grid, self.campaign.ground_force(grid))
         trajectory = self.workdir / "hip_height.npz"
         write_trajectory(self.campaign, trajectory, cfg.trajectory_rate_hz)
         self.t0 = time.time() + cfg.lead_s
@@ -197,8 +209,9 @@ class EmulatedBench:
             rt_priority=cfg.standin_rt_priority,
         ).start()
         condition = self.campaign.condition
+        orifice = [f"orifice:={condition.orifice}"] if condition.orifice else []
         self._start(
-            "condition_node", f"setup:={condition.setup}", f"drop:={condition.drop}",
+            "condition_node", f"setup:={condition.setup}", *orifice, f"drop:={condition.drop}",
             f"height_m:={condition.height_m or 0.0}", f"mass_kg:={condition.mass_kg}",
         )  # fmt: skip
         self._start(
@@ -299,6 +312,10 @@ def main(argv: list[str] | None = None) -> int:
         description="Run one simulated campaign through the real acquisition nodes.",
     )
     parser.add_argument(
+        "--orifice", default=defaults.orifice, metavar="SETTING",
+        help="the setup's orifice setting (default: the one of the paper's table)",
+    )  # fmt: skip
+    parser.add_argument(
         "--setup", choices=sorted(NAMED_SETUPS), default=defaults.setup, help="the leg's set-up"
     )
     parser.add_argument(
@@ -341,7 +358,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     config = EmulatedBenchConfig(
-        setup=args.setup, mode=args.mode, trials=args.trials, height_m=args.height,
+        setup=args.setup, orifice=args.orifice, mode=args.mode, trials=args.trials,
+        height_m=args.height,
         mass_kg=args.mass, seed=args.seed, crystal_ppm=args.crystal_ppm,
         encoder_rt_priority=args.rt_priority, node_nice=args.nice, lead_s=args.lead,
         ros_args=tuple(ros_args),
@@ -352,7 +370,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"legdrop-emulated-bench: {exc}", file=sys.stderr)
         return 2
     print(
-        f"legdrop-emulated-bench: {args.trials} {args.mode} drops of {args.setup},"
+        f"legdrop-emulated-bench: {args.trials} {args.mode} drops of {bench.campaign.setup.label},"
         f" {bench.campaign.duration_s:.1f} s, starting in {config.lead_s:g} s", flush=True,
     )  # fmt: skip
     try:
