@@ -315,7 +315,11 @@ def _estimate(
     mass_kg: float,
     s: LagFitSettings,
 ) -> LagFit:
-    """:func:`estimate_force_lag`'s work; a refusal is raised as _Refused."""
+    """:func:`estimate_force_lag`'s work; a refusal is raised as _Refused.
+
+    One function past 80 lines: the window, the smoothing, the grid search and the
+    refusals work on the same arrays of the contact, and each refusal needs the step
+    before it."""
     inside = (tf >= t_first) & (tf <= t_last)
     if not inside.any():
         raise _Refused("no force sample in the contact")

@@ -114,7 +114,10 @@ def loop_weights(
     force_touch_down: float | None = None,
 ) -> LoopWeights:
     """The weights of the loop :func:`~legdrop_analysis.work_loop.compute_work_loop`
-    computes from the same arguments (see the module doc)."""
+    computes from the same arguments (see the module doc).
+
+    Past 80 lines because it follows compute_work_loop step by step (one time base, each
+    side of touch-down and lift-off), so the two read side by side."""
     from legdrop_analysis.filters import moving_average
 
     t_enc = np.asarray(t_enc, dtype=np.float64)

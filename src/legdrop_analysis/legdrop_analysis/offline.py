@@ -81,6 +81,9 @@ def _analyze_one(
     progress: ProgressCallback | None,
     report: Report,
 ) -> None:
+    """One bag through the analyser: opening it (salvaging a damaged one), the batches
+    in stamp order with progress, and one error line for every way the bag can end.
+    Past 80 lines because those endings are handled in one place."""
     name = str(path)
     salvaged = None
     try:

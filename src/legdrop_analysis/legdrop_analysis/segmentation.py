@@ -287,6 +287,10 @@ class DropAnalyser:
         return ContactSamples(te, ye, tf, ff, contact, t0, lo_edge, lag_std), clock, lag
 
     def _analyse(self, contact: Contact) -> DropResult:
+        """One contact from its samples to its DropResult: touch-down, lift-off, the
+        work loop, the figures, the uncertainty and the completeness, in that order,
+        on the contact's windows. Past 80 lines because it is that recipe read top to
+        bottom."""
         s = self.settings
         self.contacts += 1
         warnings: list[str] = []

@@ -164,7 +164,9 @@ def locate_onset(
     the fit runs on reversed time. ``coarse`` stops at the first pass (50 us
     steps: enough for a check). Raises :class:`OnsetError` when there are
     too few samples on either side.
-    """
+
+    Past 80 lines because the two passes (coarse over the whole interval, fine around
+    its best) share the windows and the fit."""
     t = np.asarray(t, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     if t_max < t_min:

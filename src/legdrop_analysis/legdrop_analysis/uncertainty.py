@@ -221,7 +221,10 @@ def contact_uncertainty(
     inputs: UncertaintyInputs,
     clock: ClockReference | None,
 ) -> EnergyUncertainty:
-    """The uncertainty of one contact's energies (see the module doc)."""
+    """The uncertainty of one contact's energies (see the module doc).
+
+    Past 80 lines because it is a list of sources, each a few lines: its sensitivity
+    found on this contact, times its standard uncertainty."""
 
     def energies(**change: object) -> np.ndarray:
         args = {

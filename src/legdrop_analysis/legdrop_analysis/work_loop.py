@@ -128,7 +128,9 @@ def compute_work_loop(
     force's right limit at touch-down when it is known (0 for a force that
     rises from zero there); by default it is extrapolated back from the
     first ``n_extrapolate`` contact samples (a damper's step).
-    """
+
+    Past 80 lines because its steps (one time base, each side of touch-down and lift-off
+    filtered on its own, the integral) share their arrays."""
     t_enc = np.asarray(t_enc, dtype=np.float64)
     y_enc = np.asarray(y_enc, dtype=np.float64)
     t_force = np.asarray(t_force, dtype=np.float64)

@@ -301,6 +301,8 @@ class EmulatedBench:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The command line: its options, one campaign through the nodes, the truth file and
+    the exit status; past 80 lines because of the options' declarations."""
     argv = list(sys.argv[1:] if argv is None else argv)
     ros_args: list[str] = []
     if "--ros-args" in argv:

@@ -203,6 +203,9 @@ def _sampler_main(config: SamplerConfig, shm_name: str, lock: Any, conn: Any) ->
 
 
 def _run(config: SamplerConfig, backend: Any, shm: Any, lock: Any, conn: Any) -> None:
+    """The sampler process: real-time set-up, the deadline loop with its reads and ring
+    writes, and the stop. One function past 80 lines because the loop's state lives
+    in locals: at 8 kHz an attribute lookup per read costs."""
     warnings = apply_realtime(config)
     buf = shm.buf
     slots = config.ring_slots

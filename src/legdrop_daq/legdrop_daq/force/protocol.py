@@ -26,48 +26,9 @@ Two steps on the host:
 - :class:`FrameUnwrapper` turns seq and t_us into monotonic 64-bit sample
   indices and device microseconds, and counts gaps and device restarts.
 
-How the parser decides that a frame is intact
----------------------------------------------
-CRC-8 alone lets about one damaged frame in 256 through. The worst case is a
-frame that lost a byte: its last byte is then the first byte of the next
-frame's sync word, and the next frame starts inside it. So a frame is
-delivered only if all of these hold:
-
-1. it starts with the sync word and its CRC is right;
-2. its type is known and a sample's value is in 0..1023;
-3. no other valid frame starts inside it (a sync word at offset 2..11 that
-   begins a CRC-valid frame that continues the stream): the next frame of
-   the stream must not overlap this one;
-4. it continues the stream: its seq and t_us follow the last delivered
-   sample (seq + n with t_us + n * 1000 us within 100 us, n up to 30000
-   samples); a status frame must repeat a seq at or after the last sample's
-   and be sent at or after its time;
-5. if no sync word follows it directly (damage or garbage comes next): it
-   is refused if its bytes 2..8 with the 2 or 3 bytes just before the next
-   sync word make another valid frame (the signature of bytes inserted into
-   its value: its own last bytes were pushed along).
-
-A frame that passes 1 to 3 but does not continue the stream (the first
-frames, a device that restarted, damage longer than 30 s) is held as a
-candidate; two sample frames that agree with each other lock the stream,
-and the held sample is delivered with the status frames held beside it that
-fit it (a status frame names the sample sent last).
-
-What remains undetectable: damage confined to a sample's value and CRC
-bytes that CRC-8 misses (four or more flipped bits in the same frame, 1 in
-256 of those patterns; one to three flipped bits are always caught), or
-more than 32 bytes inserted into the value field that happen to give a
-valid CRC (1 in 256) and an in-range value (about 1 in 64). Everything that
-moves frame boundaries or touches seq and t_us is caught by 3 and 4.
-
-Refused although the frame's bytes may be whole, because the same bytes
-are those of a damaged stream and no parser can tell which was sent: a
-frame whose CRC byte is 0xA5 where the next frame lost its first byte (byte
-for byte a frame that lost a value byte, its CRC by chance right, before an
-intact one), and a frame that rule 5 refuses (about 1 in 10 000 of the
-intact frames that garbage follows). Refusing them keeps a wrong value out
-of the stream; the sample is counted lost (a gap in seq, flagged on the next
-one) instead; bench/force_parser_damage.py counts them.
+The parser delivers a frame only when it is intact beyond what CRC-8 can
+tell: the rules, and what remains undetectable, are in docs/force-channel.md,
+"How the parser decides that a frame is intact".
 """
 
 from __future__ import annotations
@@ -328,6 +289,9 @@ class FrameParser:
         self.bytes_skipped += n
 
     def _scan(self, out: list[Frame], final: bool) -> None:
+        """The parser's inner loop over its buffer: sync search, header, CRC and
+        resynchronisation. One function past 80 lines because it runs for every byte
+        of the stream and its locals are its speed."""
         buf = self._buf
         n = len(buf)
         pos = self._pos
