@@ -294,7 +294,7 @@ def main() -> int:
     )
     parser.add_argument(
         "--force-alignment", choices=["none", "fixed", "fit"], default="none",
-        help="the analysis's force_alignment (README: the lag of the force stamps)",
+        help="the analysis's force_alignment (docs/analysis.md: the lag of the force stamps)",
     )  # fmt: skip
     parser.add_argument(
         "--keep-bag", type=Path, help="write the bag into this folder and keep it (or reuse it)"

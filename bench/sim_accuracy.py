@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Accuracy of the analysis on the simulated bench, against the simulator's truth.
 
-Prints the figures README.md states in "Analysis: drops and work loops":
+Prints the figures docs/analysis-accuracy.md states in "On the simulator":
 
 - accuracy: per setup, free and slow drops, default spans and the study
   preset: the error of E_effective against the loop area of the true signals
@@ -19,7 +19,7 @@ Prints the figures README.md states in "Analysis: drops and work loops":
 - overdamped: the overdamped setup's truth (it stops without lift-off);
 - ablation: spring_only drops with the sensor effects switched off in turn;
 - alignment: free drops whose force stamps are put 0.3 ms late, analysed
-  with force_alignment fit (README.md, "The lag of the force stamps");
+  with force_alignment fit (docs/analysis-accuracy.md, "The lag of the force stamps");
 - uncertainty: how honest e_effective_uncertainty_j is: per setup, free and
   slow drops, the foot on its pad and massless, the simulator's sensor
   noise and four times its force noise: the RMS of error / uncertainty,

@@ -56,7 +56,7 @@ ALIGNMENT_MODES = ("fit", "fixed", "none")
 class LagFitSettings:
     """How the lag of a contact is fitted (see the module doc; times in
     seconds, forces in newtons). The defaults were chosen on simulated and
-    closed-form drops (README.md)."""
+    closed-form drops (docs/analysis-accuracy.md)."""
 
     max_lag_s: float = 0.005  # the search range, +-
     grid_s: float = 100e-6  # coarse grid (rounded to whole position periods)
@@ -463,7 +463,7 @@ def _lag_std(jac: np.ndarray, r: np.ndarray) -> float:
     while it stays positive. tests/test_alignment.py holds the error of
     the lag within four of these standard errors (plus 5 us) on analytic
     drops; on the simulator's drops with a foot the model's bias can
-    exceed that (the hydraulic setups, README.md)."""
+    exceed that (the hydraulic setups, docs/analysis-accuracy.md)."""
     n, p = jac.shape
     if n <= p:
         return math.inf

@@ -17,7 +17,7 @@ touch-down is not smeared into the flight before it.
 Presets: ``STUDY`` is the original study's spans (35 encoder samples, 4.4 ms
 at 8 kHz; 200 force samples, 200 ms at 1 kHz), kept so its bias can be
 measured; ``DEFAULT`` is what the analysis uses unless told otherwise (chosen
-by measurement, see README.md).
+by measurement, see docs/analysis.md).
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ class FilterSpans:
 
 #: The original study's spans.
 STUDY = FilterSpans(encoder=35, force=200)
-#: The analysis defaults (README.md: how they were chosen).
+#: The analysis defaults (docs/analysis.md, "Filters, their defaults and the study preset").
 DEFAULT = FilterSpans(encoder=9, force=1)
 
 PRESETS = {"study": STUDY, "default": DEFAULT}

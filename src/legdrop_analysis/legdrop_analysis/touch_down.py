@@ -26,7 +26,7 @@ samples trace back to a start inside the last flight interval
 (:func:`force_rise_start`) and stand well above what the hip's acceleration
 step says (F / m for a massless foot), touch-down is that start and the
 force there is zero. A foot's impact pulse shorter than a few force samples
-is not resolved either way (README.md, known limits).
+is not resolved either way (docs/analysis-accuracy.md, "Known limits").
 
 Lift-off from the force: with the damper slack, only the spring acts on
 extension and the force returns to zero continuously; with joint friction

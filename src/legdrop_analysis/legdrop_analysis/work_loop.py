@@ -1,6 +1,6 @@
 """Work-loop energies of one contact (DESIGN.md 2).
 
-Sign conventions (README.md, "Analysis"):
+Sign conventions (docs/analysis.md, "The figures of a contact"):
 
 - compression c(t) = y_TD - y(t): hip height at touch-down minus hip height,
   positive when the leg is shorter than at touch-down;

@@ -23,7 +23,7 @@
     bus: 0                    # /dev/spidev<bus>.<device>
     device: 0
     clock_hz: 1000000         # the AS5311 takes 0..1 MHz
-    spi_mode: 2               # clock idles high, samples on falling edges (README)
+    spi_mode: 2               # clock idles high, samples on falling edges (docs/encoder.md)
     csn_line: -1              # GPIO line for CSn; -1 = the SPI chip select (CE0)
     rate_hz: 8000.0
     batch_period_s: 0.01
@@ -31,7 +31,7 @@
     direction: 1              # +1 or -1: sign of hip height along the strip
     joint_name: slider
     dashboard_rate_hz: 100.0  # legdrop/encoder/joint_state; 0 = off
-    # The sampler process (README, "Raspberry Pi recipe"): core 3 isolated,
+    # The sampler process (docs/bench-and-pi.md, "Raspberry Pi recipe"): core 3 isolated,
     # SCHED_FIFO priority, busy-wait the last 60 us before each deadline.
     rt_priority: 80
     cpu: 3

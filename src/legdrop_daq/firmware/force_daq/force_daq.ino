@@ -15,7 +15,7 @@
  *   sent).
  *
  * ADC: AVcc reference (5 V on the Uno), prescaler 128 (125 kHz ADC clock,
- * 104 us per conversion). Build with `make firmware` (see README.md), or
+ * 104 us per conversion). Build with `make firmware` (see docs/force-channel.md), or
  * open this folder in the Arduino IDE.
  */
 #include "force_protocol.h"
