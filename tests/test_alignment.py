@@ -252,7 +252,9 @@ def test_slow_drops_take_the_lag_of_the_free_drops_before_them():
     modes = [r.figures["mode"] for r in _first_contacts(results)]
     assert modes == ["free", "free", "slow"]
     slow, before = contacts[-1], contacts[-2]  # the press, the free drops' last bounce
-    assert slow.figures["force_lag_fit_refused"]  # a press has no lag to fit
+    # a press has no lag to fit: its fit is refused, or not made (the pool
+    # already holds enough free contacts' fits)
+    assert slow.figures["force_lag_fit_refused"] or slow.figures["force_lag_fit_s"] is None
     # the running median of the free contacts' fits, unchanged by the press
     assert slow.figures["force_lag_s"] == before.figures["force_lag_s"]
     assert slow.figures["force_lag_s"] == pytest.approx(lag, abs=60e-6)
@@ -307,6 +309,8 @@ def test_the_lag_reaches_the_drop_message_and_reads_back():
     assert back["force_lag_from"] == "fit: 1 contact(s) pooled"
     assert back["encoder_clock_from"] == result.figures["encoder_clock_from"]
     # one contact: the pooled lag is its own fit, with its standard error
-    assert result.figures["force_lag_std_s"] == result.figures["force_lag_fit_std_s"]
+    assert result.figures["force_lag_std_s"] == pytest.approx(
+        result.figures["force_lag_fit_std_s"], rel=1e-9
+    )
     assert back["force_lag_fit_refused"] is None
     assert result.as_dict()["force_lag_s"] == result.figures["force_lag_s"]

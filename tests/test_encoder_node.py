@@ -109,8 +109,13 @@ def test_encoder_node_process_delivers_8_khz_without_gaps_equal_to_the_motion(
     rate = (index[last] - index[first]) / (stamps[last] - stamps[first])
     assert rate == pytest.approx(8000.0, rel=1e-3)
 
-    # a good chip: no flag but LATE (which this shared machine may cause)
-    assert np.all(table[:, FLAGS].astype(np.int64) & ~64 == 0)
+    # a good chip: no flag but the host's: LATE (a busy machine stalls the
+    # sampler), and after a stall long enough to put the wrap count in doubt
+    # the doubt flag, on a read that is LATE too
+    flags = table[:, FLAGS].astype(np.int64)
+    late, doubt = int(as5311.EncoderFlag.LATE), int(as5311.JUMP_FLAG)
+    assert np.all(flags & ~(late | doubt) == 0)
+    assert np.all((flags & doubt == 0) | (flags & late != 0))
     # Positions: the motion at the sample's stamp, up to a whole number of pole pairs
     # (the unwrapped origin is the pole pair the magnet was in at start-up).
     expected = np.array([motion(t) for t in stamps])

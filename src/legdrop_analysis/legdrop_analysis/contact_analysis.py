@@ -193,6 +193,11 @@ def _check_onset_bound(
     t_end = w.contact.t_start
     if onset.t < t_end - _CLAMPED_S:
         return
+    if abs(onset.v) < s.slow_speed_mps:
+        # A slow drop: the hand lowers the hip at a steady speed, there is no
+        # flight parabola to leave, and the force rises from zero; the
+        # position's kink says nothing about the force stamps' lag there.
+        return
     try:
         later = locate_onset(
             w.te[w.te >= w.t0],

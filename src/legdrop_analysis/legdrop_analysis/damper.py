@@ -103,7 +103,8 @@ def fit_damper(
     ``end_fraction`` of it or the speed to zero, and the piston speed at
     each from the raw positions (:func:`speed_at`). The speed is the
     body's: a compliance k in series with the damper (rod, plate) adds F'/k
-    to it, which makes the rate read high by about c^2 / (m k) (docs/analysis.md, "Isolated damper drops").
+    to it, which makes the rate read high by about c^2 / (m k)
+    (docs/analysis.md, "Isolated damper drops").
 
     ``e_balance_j`` (given the mass and the touch-down speed, and when the
     damper came to rest without lift-off): the same loading work from the

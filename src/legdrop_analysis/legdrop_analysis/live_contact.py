@@ -42,12 +42,13 @@ final figures. Plain numpy, no ROS.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from legdrop_analysis.clock_tracker import ClockEstimate
 from legdrop_analysis.contact_scan import ContactScanner
+from legdrop_analysis.encoder_clock import measure_clock
 from legdrop_analysis.filters import moving_average
 from legdrop_analysis.segmentation import DropAnalyser
 from legdrop_analysis.touch_down import (
@@ -141,7 +142,7 @@ class LiveContact:
             return None
         # the samples the analysis fits: td_flight_s of flight before lo_edge
         te, ye = analyser.encoder.window(lo_edge - s.td_flight_s, t_start + 0.01)
-        clock = analyser.timing.clock.estimate(t_start)
+        clock = _clock(analyser, t_start, lo_edge)
         te, ye = _position_times(te, ye, clock)
         try:
             onset = locate_onset(
@@ -202,6 +203,26 @@ class LiveContact:
         slope = np.interp(stamps, te, slope_all)
         c.emitted_until = float(tf_all[i1 - 1])
         return ContactRows(stamps.copy(), c.y_touch_down - y, -slope, force)
+
+
+def _clock(analyser: DropAnalyser, t_start: float, lo_edge: float) -> ClockEstimate:
+    """The encoder clock for a contact starting at ``t_start``: the one the
+    analysis has tracked, or, before it has measured one (the recording's
+    first contact), this flight's own, as the analysis will find it when
+    the contact is over."""
+    tracker = analyser.timing.clock
+    clock = tracker.estimate(t_start)
+    if clock.hold and not math.isfinite(clock.phase_s):
+        s = analyser.settings
+        t, y = analyser.encoder.window(t_start - s.clock_flight_s, lo_edge)
+        if len(t) > 2:
+            flight = measure_clock(t, y, rate_hz=tracker.forced_rate, settings=tracker.settings)
+            if flight.hold:
+                clock = replace(
+                    clock, rate_hz=flight.rate_hz, phase_s=flight.phase_s,
+                    phase_std_s=flight.phase_std_s,
+                )  # fmt: skip
+    return clock
 
 
 def _position_times(
