@@ -104,19 +104,6 @@ RESOLUTIONS: dict[str, float] = {
     "encoder_noise_rest_m": 1e-9,
     "encoder_lost_ms": 1e-3,
     "force_lost_ms": 1e-3,
-    **{
-        f"e_effective_u_{source}_j": _ENERGY_J
-        for source in (
-            "force_noise",
-            "encoder_noise",
-            "force_zero",
-            "touch_down",
-            "lift_off",
-            "force_lag",
-            "encoder_clock",
-            "sampling",
-        )
-    },
 }
 
 #: Unit suffixes, longest first (``_n_s`` before ``_s``).
@@ -141,6 +128,8 @@ def step_of(key: str, figures: dict[str, Any] | None = None) -> float | None:
     ``figures`` when there is one (two significant digits of it, never finer
     than the resolution), else its resolution; None = not rounded."""
     resolution = RESOLUTIONS.get(key)
+    if resolution is None and key.startswith("e_effective_u_"):
+        resolution = _ENERGY_J  # a part of E_effective's uncertainty
     ukey = uncertainty_key(key)
     u = (figures or {}).get(ukey) if ukey else None
     if isinstance(u, (int, float)) and not isinstance(u, bool) and math.isfinite(u) and u > 0:
