@@ -21,6 +21,7 @@ from legdrop_analysis.alignment import (
 )
 from legdrop_analysis.analysis_node import settings_from_parameters
 from legdrop_analysis.lag_pool import LagPool
+from legdrop_analysis.local_fit import acceleration_kernel, hidden_steps
 from legdrop_analysis.segmentation import AnalysisSettings, DropAnalyser, SettingsError
 from legdrop_daq.contract import STAMP, VALUE
 from legdrop_sim.campaign import simulate_campaign
@@ -106,6 +107,57 @@ def test_the_lag_put_on_analytic_drops_is_found(lag_s):
         assert abs(fit.lag_s - lag_s) < 4 * fit.std_s + 5e-6
     # a 1 kHz force resolves its lag to a few microseconds on a clean drop
     assert np.max(np.abs(errors)) < 20e-6, errors
+
+
+def test_a_friction_step_under_the_force_noise_does_not_move_the_lag():
+    # Friction reversing at mid-stance steps the force by 2 F0 = 4 N; under
+    # 0.3 N of noise the force's own differences cannot show it, and 1 kHz
+    # samples cannot place it within their interval as the 8 kHz positions
+    # do: left in, it leant the fits of this drop 190 +- 15 us late (mean of
+    # 30 noises, true lag 0). Found in the raw residual, its neighbourhood
+    # is left out and the fits scatter about the true lag.
+    leg = Leg(k=2000.0, d=20.0, f0=2.0)
+    sensors = Sensors(force_noise_n=0.3, force_lsb_n=0.0, encoder_noise_m=0.0,
+                      encoder_lsb_m=0.0, encoder_internal_rate_hz=0.0)  # fmt: skip
+    seq = drop_sequence(leg, drops=1, bounces=0)
+    (truth,) = seq.truths
+    lags = []
+    for seed in range(30):
+        encoder, force = sample(seq, sensors, np.random.default_rng(seed))
+        te, ye = encoder[:, STAMP] - STAMP0, encoder[:, VALUE]
+        tf, ff = force[:, STAMP] - STAMP0, force[:, VALUE]
+        inside = (tf > truth.t_td) & (tf < truth.t_lo)
+        fit = estimate_force_lag(
+            te, ye, tf, ff, t_first=tf[inside][0], t_last=tf[inside][-1], mass_kg=leg.m
+        )
+        lags.append(fit.lag_s)
+    standard_error = np.std(lags, ddof=1) / math.sqrt(len(lags))
+    assert abs(np.mean(lags)) < 3.0 * standard_error, (np.mean(lags), standard_error)
+
+
+def test_hidden_steps_finds_a_step_far_under_what_the_samples_differences_show():
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 0.06, 1e-3)
+    found_any = 0
+    for trial in range(20):
+        noise = rng.normal(0.0, 1.0, len(t))
+        # white noise alone: nothing beyond 5 sigma
+        found_any += len(hidden_steps(t, noise, 1.0, half_width_s=4e-3, degree=2, sigmas=5.0))
+        # a step of 14 sigma between two samples (matched, about 7 sigma; the
+        # force's third differences need 36 at their 8-sigma threshold), in a residual
+        # that has the smoothing's pattern: the raw step minus its smoothed self
+        ts = 0.0301 + 0.0007 * trial / 20
+        r = noise + 14.0 * ((t > ts) - _smoothed_step(t - ts, 4e-3))
+        (got,) = hidden_steps(t, r, 1.0, half_width_s=4e-3, degree=2, sigmas=5.0)
+        assert abs(got - ts) < 1e-3
+    assert found_any <= 1
+
+
+def _smoothed_step(dt: np.ndarray, half_width_s: float) -> np.ndarray:
+    """A unit step at 0 smoothed by the acceleration's kernel (its cumulative)."""
+    u, kernel = acceleration_kernel(2)
+    cumulative = np.cumsum(kernel) / np.sum(kernel)
+    return np.interp(dt / half_width_s, u, cumulative)
 
 
 def test_a_slow_press_is_refused():

@@ -32,6 +32,7 @@ from legdrop_analysis.local_fit import (
     Acceleration,
     AlignmentError,
     acceleration_grid,
+    hidden_steps,
     local_acceleration,
     smoothing_matrix,
 )
@@ -66,6 +67,8 @@ class LagFitSettings:
     ring_s: float = 0.025  # a foot's ringing is looked for this long
     outlier_sigmas: float = 5.0
     step_sigmas: float = 8.0
+    #: a step found in the raw residual (:func:`local_fit.hidden_steps`)
+    hidden_step_sigmas: float = 5.0
     noise_floor_n: float = 0.02  # robust spreads are taken as at least this
     min_force_fraction: float = 0.1  # of the peak force
     min_samples: int = 20
@@ -82,8 +85,8 @@ class LagFitSettings:
 
     def __post_init__(self) -> None:
         positive = ("max_lag_s", "grid_s", "half_width_s", "ring_s", "outlier_sigmas",
-                    "step_sigmas", "noise_floor_n", "max_std_s", "mass_tolerance",
-                    "max_rms_fraction", "max_fit_s", "max_gap_s")  # fmt: skip
+                    "step_sigmas", "hidden_step_sigmas", "noise_floor_n", "max_std_s",
+                    "mass_tolerance", "max_rms_fraction", "max_fit_s", "max_gap_s")  # fmt: skip
         for name in positive:
             value = getattr(self, name)
             if not (
@@ -315,22 +318,101 @@ def _estimate(
     mass_kg: float,
     s: LagFitSettings,
 ) -> LagFit:
-    """:func:`estimate_force_lag`'s work; a refusal is raised as _Refused."""
+    """:func:`estimate_force_lag`'s work; a refusal is raised as _Refused.
+
+    Fitted once, then again without the neighbourhood of the force steps
+    the first fit's raw residual shows (:func:`hidden_steps`), until no
+    new one is found."""
     inside = (tf >= t_first) & (tf <= t_last)
     if not inside.any():
         raise _Refused("no force sample in the contact")
-    peak = float(ff[inside].max())
     t_end = min(t_last - s.half_width_s - 1e-3, t_first + s.max_fit_s)
+    reach = s.max_lag_s + 1.5 * s.half_width_s + 1e-3
+    near = (te >= t_first - reach) & (te <= t_end + reach)
+    acc = acceleration_grid(te[near], ye[near], s.half_width_s, s.degree, s.max_gap_s)
+    if acc is None:
+        raise _Refused("too few position samples in the contact")
+    steps = list(_force_steps(tf[inside], ff[inside], s.step_sigmas, s.noise_floor_n))
+    noise = force_noise(ff[inside])
+    for _ in range(3):
+        fitted = _fit_selected(
+            tf, ff, acc, inside, steps=steps, t_first=t_first, t_end=t_end, mass_kg=mass_kg, s=s
+        )
+        best = fitted.best
+        if best.edge:
+            break
+        ti = tf[inside]
+        ri = ff[inside] - best.mass * acc.at(ti - best.lag) - best.offset
+        known = np.isfinite(ri)
+        found = hidden_steps(
+            ti[known], ri[known], max(noise, s.noise_floor_n),
+            half_width_s=s.half_width_s, degree=s.degree, sigmas=s.hidden_step_sigmas,
+        )  # fmt: skip
+        # (touch-down and lift-off leave the same pattern: their
+        # neighbourhoods are left out already)
+        new = [
+            t
+            for t in found
+            if t_first + s.half_width_s < t < t_last - s.half_width_s
+            and all(abs(t - t0) > s.half_width_s for t0 in steps)
+        ]
+        if not new:
+            break
+        steps += new
+    tfit, ffit, weights, left_out = fitted.t, fitted.f, fitted.weights, fitted.left_out
+    n = len(tfit)
+    if best.edge:
+        raise _Refused(
+            f"the best lag lies on the edge of the search range (+-{s.max_lag_s * 1e3:g} ms)",
+            n,
+            lag_s=best.lag,
+        )
+    lag, mass, offset = best.lag, best.mass, best.offset
+    a_at = acc.at(tfit - lag)
+    r = ffit - mass * a_at - offset
+    rms = math.sqrt(float(r @ r) / n)
+    # Standard error from the Jacobian in (lag, offset[, mass]).
+    slope = (acc.at(tfit - lag + 0.5 * acc.dt) - acc.at(tfit - lag - 0.5 * acc.dt)) / acc.dt
+    cols = [-mass * slope, np.ones(n)] + ([a_at] if s.fit_mass else [])
+    jac = np.column_stack(cols)
+    std = max(_lag_std(jac, r), _lag_std_from_noise(jac, weights, noise))
+    fit = {"lag_s": lag, "std_s": std, "mass_kg": mass, "offset_n": offset, "rms_n": rms}
+    _judge(fit, n, mass_kg, float(np.std(ffit)), s)
+    return LagFit(n_samples=n, ok=True, left_out=left_out, **fit)
+
+
+@dataclass(frozen=True)
+class _Fitted:
+    best: _Search
+    t: np.ndarray
+    f: np.ndarray
+    weights: np.ndarray
+    left_out: int
+
+
+def _fit_selected(
+    tf: np.ndarray,
+    ff: np.ndarray,
+    acc: Acceleration,
+    inside: np.ndarray,
+    *,
+    steps: list[float],
+    t_first: float,
+    t_end: float,
+    mass_kg: float,
+    s: LagFitSettings,
+) -> _Fitted:
+    """The search over the contact's force samples past touch-down, strong
+    enough, away from the ``steps`` (and with outliers left out in turn)."""
+    peak = float(ff[inside].max())
     sel = (
         inside
         & (tf >= t_first + s.half_width_s + s.skip_s)
         & (tf <= t_end)
         & (ff >= s.min_force_fraction * peak)
     )
-    for t_step in _force_steps(tf[inside], ff[inside], s.step_sigmas, s.noise_floor_n):
+    for t_step in steps:
         sel &= np.abs(tf - t_step) > s.half_width_s + 1e-3
-    reach = s.max_lag_s + 1.5 * s.half_width_s + 1e-3
-    near = (te >= t_first - reach) & (te <= t_end + reach)
     rows = np.flatnonzero(sel)
     # The fitted forces are weights @ ff: smoothed like the acceleration, or
     # the samples themselves.
@@ -339,9 +421,6 @@ def _estimate(
     else:
         weights = np.eye(len(tf))[rows]
     tfit, ffit = tf[sel], weights @ ff
-    acc = acceleration_grid(te[near], ye[near], s.half_width_s, s.degree, s.max_gap_s)
-    if acc is None:
-        raise _Refused("too few position samples in the contact", len(tfit))
     # Only force samples whose acceleration is known at every lag searched
     # (a gap in the position leaves out the force samples that would need it).
     covered = acc.known(tfit - s.max_lag_s, tfit + s.max_lag_s)
@@ -366,26 +445,7 @@ def _estimate(
         left_out += int(bad.sum())
         tfit, ffit, weights = tfit[~bad], ffit[~bad], weights[~bad]
     assert best is not None
-    n = len(tfit)
-    if best.edge:
-        raise _Refused(
-            f"the best lag lies on the edge of the search range (+-{s.max_lag_s * 1e3:g} ms)",
-            n,
-            lag_s=best.lag,
-        )
-    lag, mass, offset = best.lag, best.mass, best.offset
-    a_at = acc.at(tfit - lag)
-    r = ffit - mass * a_at - offset
-    rms = math.sqrt(float(r @ r) / n)
-    # Standard error from the Jacobian in (lag, offset[, mass]).
-    slope = (acc.at(tfit - lag + 0.5 * acc.dt) - acc.at(tfit - lag - 0.5 * acc.dt)) / acc.dt
-    cols = [-mass * slope, np.ones(n)] + ([a_at] if s.fit_mass else [])
-    jac = np.column_stack(cols)
-    noise = force_noise(ff[inside])
-    std = max(_lag_std(jac, r), _lag_std_from_noise(jac, weights, noise))
-    fit = {"lag_s": lag, "std_s": std, "mass_kg": mass, "offset_n": offset, "rms_n": rms}
-    _judge(fit, n, mass_kg, float(np.std(ffit)), s)
-    return LagFit(n_samples=n, ok=True, left_out=left_out, **fit)
+    return _Fitted(best, tfit, ffit, weights, left_out)
 
 
 def _judge(fit: dict[str, float], n: int, mass_kg: float, spread: float, s: LagFitSettings) -> None:

@@ -102,8 +102,8 @@ def _random_effects(x: np.ndarray, s: np.ndarray) -> tuple[float, float, float, 
     w = 1.0 / (s * s)
     mean = float((w * x).sum() / w.sum())
     n = len(x)
-    if n < 2:
-        return mean, float(1.0 / math.sqrt(w.sum())), 0.0, math.nan
+    if n < 2:  # its own error, exactly (not 1 / sqrt(1 / s^2) rounded)
+        return float(x[0]), float(s[0]), 0.0, math.nan
     q = float((w * (x - mean) ** 2).sum())
     c = float(w.sum() - (w * w).sum() / w.sum())
     tau2 = max(0.0, (q - (n - 1)) / c) if c > 0 else 0.0

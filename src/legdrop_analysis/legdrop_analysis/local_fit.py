@@ -186,3 +186,61 @@ def smoothing_matrix(
     w = np.zeros((len(centres), len(tf)))
     np.add.at(w, (np.repeat(np.arange(len(centres)), idx.shape[1]), idx.ravel()), weight.ravel())
     return w
+
+
+def hidden_steps(
+    t: np.ndarray,
+    r: np.ndarray,
+    noise: float,
+    *,
+    half_width_s: float,
+    degree: int,
+    sigmas: float,
+    phases: int = 4,
+    most: int = 8,
+) -> np.ndarray:
+    """Times of steps in a force (friction reversing, a cable going slack)
+    found in its raw residual ``r`` at samples ``t`` against the smoothed
+    acceleration: there a step of D leaves D (H(t - ts) - C(t - ts)), C the
+    cumulative of :func:`acceleration_kernel`, an odd pattern over
+    +-half_width_s. Matched against that pattern (made blind to a local
+    offset and slope, what the smoothing leaves of a smooth force) at
+    ``phases`` points between each two samples, a step stands out of white
+    noise ``noise`` by about 0.5 D / noise: it is found far below what the
+    force's own differences show, and its neighbourhood can be left out
+    (1 kHz samples cannot place a step within their interval the way the
+    positions' acceleration does, so a step left in moves the fitted lag).
+    The best matches beyond ``sigmas``, at least half_width_s apart."""
+    if len(t) < 8 or not (math.isfinite(noise) and noise > 0):
+        return np.empty(0)
+    u, kernel = acceleration_kernel(degree)
+    cumulative = np.concatenate(
+        ([0.0], np.cumsum(0.5 * (kernel[1:] + kernel[:-1]) * (u[1] - u[0])))
+    )
+    cumulative /= cumulative[-1]
+    frac = (np.arange(phases) + 0.5) / phases
+    ts = (t[:-1, None] + np.diff(t)[:, None] * frac[None, :]).ravel()
+    x = (t[None, :] - ts[:, None]) / half_width_s  # (candidates, samples)
+    near = np.abs(x) < 1.0
+    pattern = np.where(near, (x > 0) - np.interp(x, u, cumulative), 0.0)
+    # blind to a + b x over the pattern's support
+    n1 = near.sum(axis=1)
+    sx, sxx = (x * near).sum(axis=1), (x * x * near).sum(axis=1)
+    sp, spx = pattern.sum(axis=1), (pattern * x).sum(axis=1)
+    det = n1 * sxx - sx * sx
+    with np.errstate(all="ignore"):
+        b = (n1 * spx - sx * sp) / det
+        a = (sp - b * sx) / n1
+    pattern = np.where(near, pattern - a[:, None] - b[:, None] * x, 0.0)
+    norm = np.sqrt(np.einsum("ck,ck->c", pattern, pattern))
+    with np.errstate(all="ignore"):
+        z = np.abs(pattern @ r) / (noise * norm)
+    z = np.where(np.isfinite(z) & (n1 >= 6), z, 0.0)
+    found: list[float] = []
+    while len(found) < most:
+        k = int(np.argmax(z))
+        if z[k] <= sigmas:
+            break
+        found.append(float(ts[k]))
+        z[np.abs(ts - ts[k]) < half_width_s] = 0.0
+    return np.array(sorted(found))
