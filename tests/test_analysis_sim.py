@@ -126,7 +126,10 @@ def test_undamped_free_drops_are_within_the_force_channels_noise_floor(setup):
     # channel's noise (0.03 N) and 10-bit steps (0.1 N) alone scatter such a
     # loop by 0.55 mJ RMS, 1.4 and 0.9 % of it: 1 % per drop is beyond the
     # signals. Each drop within three times that floor, the mean within 1 %.
-    run, drops = analyse(setup, "free", trials=5, seed=22)
+    # The force stamps as they are (the simulated bench has no lag): a lag
+    # fitted from the recording moves every drop alike by its own error,
+    # which test_alignment.py and the uncertainty tests judge.
+    run, drops = analyse(setup, "free", trials=5, seed=22, force_alignment="none")
     err, loop = errors(run, drops)
     floor = np.array([noise_floor_j(run, d) for d in run.drops])
     assert np.all(floor > 0.003 * loop)  # the floor is not negligible against 1 %

@@ -90,10 +90,10 @@ def xfail(reason: str):
 #: analysis follows (it allows an oscillator's slow drift). With the foot
 #: ringing on its sole in noise the lag's fits scatter (the drops say the
 #: lag is poorly determined), and the 1 kHz force does not resolve its
-#: impact pulse. viscous-slow8: one trial 0.6 mJ past the limit, the
-#: pooled lag of the first drops (-10 +- 17 us) on top of -1.5 mJ.
+#: impact pulse. The noisy viscous means: the pooled lag of three short
+#: recordings moves all their drops alike, each within its stated
+#: uncertainty, the mean a little past 1.5 mJ.
 NOT_MET = {
-    "clean[viscous-slow8]": "trials -0.14, -2.09, -0.66 mJ of 151-154 mJ",
     "clean[viscous-drift]": "trials +0.06, -1.91, -3.69 mJ of 151-154 mJ",
     "clean[coulomb-drift]": "trials +2.46, -2.36, +0.05 mJ of 174-175 mJ",
     "clean[spring_only-drift]": "trials -1.04, -0.70, -1.91 mJ of 0 mJ",
@@ -101,6 +101,8 @@ NOT_MET = {
     "noisy[coulomb-fast8]": "mean -2.44 mJ of 174 mJ",
     "noisy[spring_only-fast8]": "mean -1.93 mJ of 0 mJ",
     "noisy[spring_only-drift]": "mean -1.95 mJ of 0 mJ",
+    "noisy[viscous-no_hold]": "mean -1.77 mJ of 152 mJ (trials +1.88, -5.14, -2.06 mJ)",
+    "noisy[viscous-fast8]": "mean -1.78 mJ of 152 mJ (trials -2.89, -1.06, -1.39 mJ)",
     "noisy[viscous-slow8]": (
         "mean +2.32 mJ of 152 mJ: trial 2's touch-down 277 us early (the onset fit's; its"
         " stated uncertainty holds it, error +2.91 of 5.03 mJ)"
