@@ -91,8 +91,8 @@ def xfail(reason: str):
 #: ringing on its sole in noise the lag's fits scatter (the drops say the
 #: lag is poorly determined), and the 1 kHz force does not resolve its
 #: impact pulse. The noisy viscous means: the pooled lag of three short
-#: recordings moves all their drops alike, each within its stated
-#: uncertainty, the mean a little past 1.5 mJ.
+#: recordings moves all their drops alike (each within 3.5 of its stated
+#: uncertainty), the mean a little past 1.5 mJ.
 NOT_MET = {
     "clean[viscous-drift]": "trials +0.06, -1.91, -3.69 mJ of 151-154 mJ",
     "clean[coulomb-drift]": "trials +2.46, -2.36, +0.05 mJ of 174-175 mJ",
