@@ -25,8 +25,13 @@ $(SETUP_STAMP): $(SETUP_INPUTS)
 demo: setup
 	$(PY) scripts/demo.py
 
+# Two worker processes (this machine's cores), each taking a whole test file
+# at a time: a file's fixtures (a bag, a campaign) are built once. Each
+# worker holds its own ROS_DOMAIN_ID. TEST_WORKERS=0 runs it in one process.
+TEST_WORKERS ?= 2
+
 test: setup
-	$(PY) -m pytest $(PYTEST_ARGS)
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 # The long emulated-bench campaigns through the real nodes (tests marked
 # campaign, left out of `make test`).

@@ -256,8 +256,9 @@ def test_lossless_spring_loop_gives_zero():
     ids=["coulomb", "viscous+coulomb", "strong viscous"],
 )
 def test_energies_of_closed_form_drops_match_the_energy_balance(leg):
-    # spans 1: the integration itself (the filters' bias is measured elsewhere)
-    settings = AnalysisSettings(encoder_span=1, force_span=1)
+    # spans 1 and the stamps as they are: the integration itself (the
+    # filters' bias and the lag fit are judged elsewhere)
+    settings = AnalysisSettings(encoder_span=1, force_span=1, force_alignment="none")
     seq, results, _, _ = _analyse(leg, drops=2, bounces=1, settings=settings)
     assert [(r.index, r.bounce) for r in results] == [(1, 0), (1, 1), (2, 0), (2, 1)]
     for r, truth in zip(results, seq.truths, strict=True):
