@@ -226,6 +226,10 @@ class EncoderPipeline:
         flags |= slots["flags"].astype(np.int64) & int(EncoderFlag.LATE)
         valid = (flags & int(as5311.INVALID_FLAGS)) == 0
         strip, jump = self.unwrapper.push(counts, t_ns * 1e-9, valid)
+        # The health figures (the magnet's state, the flag counts) are the
+        # chip's: a wrap count in doubt after a host's stall is counted as an
+        # unwrap jump, not as the chip's linearity alarm whose bit it shares.
+        chip_flags = flags.copy()
         flags |= np.where(jump, int(as5311.JUMP_FLAG), 0)
         strip_m = strip * as5311.METRES_PER_COUNT
         if valid.any():
@@ -238,7 +242,7 @@ class EncoderPipeline:
         lost = int(np.clip(index - expected, 0, None).sum())
         self.next_index = int(index[-1]) + 1
         deadlines = self.t0_ns + np.round(index * self.period_ns).astype(np.int64)
-        self.stats.add(table[:, STAMP], flags, t_ns - deadlines, lost, int(jump.sum()))
+        self.stats.add(table[:, STAMP], chip_flags, t_ns - deadlines, lost, int(jump.sum()))
         return table
 
     def _increasing(self, stamps: np.ndarray) -> np.ndarray:
