@@ -169,8 +169,10 @@ def run(tmp: Path, install_base: Path | None, out: Path) -> int:
             for d in simulate_campaign(setup, mode, trials, 0.14, seed=k).drops:
                 truth[t_next + d.t_touch_down_s] = d.e_loop_j
             expected += trials
+            # (the first drop waits for both listeners of the batches: the
+            # recorder and the analysis node)
             args = params(setup=setup, mode=mode, trials=trials, seed=k, speed=SPEED,
-                          start_time_s=repr(t_next), wait_for_subscribers=1)  # fmt: skip
+                          start_time_s=repr(t_next), wait_for_subscribers=2)  # fmt: skip
             sim = start("sim_node", args, install_base, tmp / f"sim_node_{k}.log")
             spin_until([node], lambda sim=sim: sim.poll() is not None, 120.0)
             if sim.poll() != 0:
