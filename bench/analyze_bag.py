@@ -293,8 +293,10 @@ def main() -> int:
         help="drops of legdrop_sim (hydraulic_1214H, bouncing until rest) or the closed-form leg",
     )
     parser.add_argument(
-        "--force-alignment", choices=["none", "fixed", "fit"], default="none",
-        help="the analysis's force_alignment (docs/analysis.md: the lag of the force stamps)",
+        "--force-alignment", choices=["none", "fixed", "fit"],
+        default=AnalysisSettings().force_alignment,
+        help="the analysis's force_alignment (docs/analysis.md: the lag of the force stamps;"
+        " default: the analysis's own)",
     )  # fmt: skip
     parser.add_argument(
         "--keep-bag", type=Path, help="write the bag into this folder and keep it (or reuse it)"

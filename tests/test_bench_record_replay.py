@@ -11,6 +11,7 @@ must give the same figures for every contact.
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -41,6 +42,15 @@ def by_contact(figures):
     return {(f["index"], f["bounce"]): f for f in figures}
 
 
+def _uncertainty_half_step(name, *records):
+    """An energy is written to the second digit of its uncertainty: half that step."""
+    if name not in ENERGIES:
+        return 0.0
+    us = [r.get(name.replace("_j", "_uncertainty_j")) for r in records]
+    us = [u for u in us if u]
+    return 0.5 * 10.0 ** (math.floor(math.log10(max(us))) - 1) if us else 0.0
+
+
 def assert_same(reference, other, what):
     assert set(other) == set(reference), what
     for key, want in reference.items():
@@ -49,7 +59,8 @@ def assert_same(reference, other, what):
             if want[name] is None:
                 assert got[name] is None, (what, key, name)
             else:
-                assert abs(got[name] - want[name]) <= half_step + 1e-12, (what, key, name)
+                step = max(half_step, _uncertainty_half_step(name, want, got))
+                assert abs(got[name] - want[name]) <= step + 1e-12, (what, key, name)
         for name in SAME:
             assert got[name] == want[name], (what, key, name)
 
