@@ -60,6 +60,8 @@ def assert_same(reference, other, what):
                 assert got[name] is None, (what, key, name)
             else:
                 step = max(half_step, _uncertainty_half_step(name, want, got))
+                # (a stamp near 1.8e9 s is a float with 0.24 us steps)
+                step += 2.0 * math.ulp(want[name])
                 assert abs(got[name] - want[name]) <= step + 1e-12, (what, key, name)
         for name in SAME:
             assert got[name] == want[name], (what, key, name)
