@@ -56,7 +56,6 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -88,13 +87,13 @@ from legdrop_daq.contract import (
     WORK_LOOP_TOPIC,
     BatchError,
     BatchStream,
-    CdrBatches,
     ConditionError,
     diagnostics_status_name,
     parse_condition,
     rclpy_qos,
 )
 from legdrop_daq.node_main import run_node
+from legdrop_daq.nodes.cdr import rclpy_batches
 from legdrop_daq.params import check_float, warn_unknown_parameters
 
 _BASE = AnalysisSettings()
@@ -200,10 +199,6 @@ def _text(value: Any) -> str:
     return str(value)  # floats: the shortest text that reads back to the same number
 
 
-def _deserialize_batch(raw: bytes) -> Float64MultiArray:
-    return deserialize_message(raw, Float64MultiArray)
-
-
 class AnalysisNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("analysis_node", **kwargs)
@@ -224,7 +219,7 @@ class AnalysisNode(Node):
         self._last_latency: float | None = None
         qos = rclpy_qos(BATCH_QOS)
         # The batches' bytes, decoded by the contract without building messages
-        self._decoders = {s.name: CdrBatches(s, _deserialize_batch) for s in (ENCODER, FORCE)}
+        self._decoders = {s.name: rclpy_batches(s) for s in (ENCODER, FORCE)}
         for stream in (ENCODER, FORCE):
             self.create_subscription(
                 Float64MultiArray, stream.topic, lambda m, s=stream: self._on_batch(s, m), qos,

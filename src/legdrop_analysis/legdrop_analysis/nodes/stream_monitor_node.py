@@ -31,7 +31,6 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray, String
 
@@ -46,13 +45,13 @@ from legdrop_daq.contract import (
     FORCE,
     BatchError,
     BatchStream,
-    CdrBatches,
     ConditionError,
     diagnostics_status_name,
     parse_condition,
     rclpy_qos,
 )
 from legdrop_daq.node_main import run_node
+from legdrop_daq.nodes.cdr import rclpy_batches
 from legdrop_daq.params import declare_float, warn_unknown_parameters
 
 _STREAMS = {stream.name: stream for stream in (ENCODER, FORCE)}
@@ -103,10 +102,7 @@ class StreamMonitorNode(Node):
         self._last_data = 0.0
         qos = rclpy_qos(BATCH_QOS)
         # The batches' bytes, decoded by the contract without building messages
-        self._decoders = {
-            name: CdrBatches(stream, lambda raw: deserialize_message(raw, Float64MultiArray))
-            for name, stream in _STREAMS.items()
-        }
+        self._decoders = {name: rclpy_batches(stream) for name, stream in _STREAMS.items()}
         for stream in _STREAMS.values():
             self.create_subscription(
                 Float64MultiArray,

@@ -42,11 +42,9 @@ from typing import Any
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 from rosbags.highlevel import AnyReader
-from std_msgs.msg import Float64MultiArray
 
 from legdrop_daq.bag.files import STORAGES, BagError, BagFullError, BagWriter
 from legdrop_daq.cli import ArgumentParser, int_range, non_negative
@@ -56,9 +54,9 @@ from legdrop_daq.contract import (
     TOPICS,
     BatchError,
     BatchStream,
-    CdrBatches,
     rclpy_qos,
 )
+from legdrop_daq.nodes.cdr import rclpy_batches
 from legdrop_daq.nodes.main import run_node
 from legdrop_daq.nodes.priority import NICE_MAX, NICE_MIN, set_process_nice
 
@@ -89,7 +87,7 @@ class BatchIndexCheck:
         self.missing = 0
         self.malformed = 0
         self.last_index: int | None = None
-        self._cdr = CdrBatches(stream, lambda raw: deserialize_message(raw, Float64MultiArray))
+        self._cdr = rclpy_batches(stream)
 
     def update(self, data: bytes) -> str | None:
         """Account for one serialised batch; a warning text for a new gap, or None."""

@@ -2,5 +2,6 @@
 
 :mod:`.encoder_node`, :mod:`.force_bridge_node` and :mod:`.condition_node`
 are the nodes; :mod:`.main` is every legdrop node's ``main()``;
-:mod:`.params` declares parameters the way a bench user types them.
+:mod:`.params` declares parameters the way a bench user types them;
+:mod:`.cdr` is the batches' CDR codec with rclpy's serialiser.
 """

@@ -40,7 +40,6 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
@@ -58,7 +57,6 @@ from legdrop_daq.contract import (
     SLIDER_JOINT,
     STAMP,
     VALUE,
-    CdrBatches,
     diagnostics_status_name,
     rclpy_qos,
 )
@@ -67,6 +65,7 @@ from legdrop_daq.encoder.backends import BACKENDS, BackendConfig, EncoderHardwar
 from legdrop_daq.encoder.emulator import SineMotion, TrajectoryMotion
 from legdrop_daq.encoder.sampler import SLOT_DTYPE, Sampler, SamplerConfig
 from legdrop_daq.encoder.stream import ClockMap, EncoderPipeline
+from legdrop_daq.nodes.cdr import rclpy_batches
 from legdrop_daq.nodes.main import run_node
 from legdrop_daq.nodes.params import (
     check_float,
@@ -234,11 +233,7 @@ class EncoderNode(Node):
         self.finished = Future()
 
         # batches published as their CDR bytes, built without a message object
-        self._cdr = CdrBatches(
-            ENCODER,
-            lambda raw: deserialize_message(raw, Float64MultiArray),
-            lambda table: serialize_message(ENCODER.to_rclpy(table)),
-        )
+        self._cdr = rclpy_batches(ENCODER)
         self._batches = self.create_publisher(
             Float64MultiArray, ENCODER.topic, rclpy_qos(BATCH_QOS)
         )

@@ -40,7 +40,6 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -53,7 +52,6 @@ from legdrop_daq.contract import (
     DIAGNOSTICS_TOPIC,
     FORCE,
     FORCE_WRENCH_TOPIC,
-    CdrBatches,
     diagnostics_status_name,
     rclpy_qos,
 )
@@ -62,6 +60,7 @@ from legdrop_daq.force.calibration import UNO_DEFAULT_REFERENCE_V, ForceCalibrat
 from legdrop_daq.force.peaks import Peak, PeakKeeper
 from legdrop_daq.force.protocol import BAUD
 from legdrop_daq.force.serial_link import LinkState, SerialLink, pyserial_opener
+from legdrop_daq.nodes.cdr import rclpy_batches
 from legdrop_daq.nodes.main import run_node
 from legdrop_daq.nodes.params import (
     check_float,
@@ -167,11 +166,7 @@ class ForceBridgeNode(Node):
         self.finished = Future()
 
         # batches published as their CDR bytes, built without a message object
-        self._cdr = CdrBatches(
-            FORCE,
-            lambda raw: deserialize_message(raw, Float64MultiArray),
-            lambda table: serialize_message(FORCE.to_rclpy(table)),
-        )
+        self._cdr = rclpy_batches(FORCE)
         self._samples_pub = self.create_publisher(
             Float64MultiArray, FORCE.topic, rclpy_qos(BATCH_QOS)
         )
