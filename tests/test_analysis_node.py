@@ -4,7 +4,6 @@ as legdrop-analyze on that bag, replay loops, run-time parameters."""
 from __future__ import annotations
 
 import json
-import math
 import os
 import subprocess
 import sys
@@ -21,6 +20,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
+from written_digits import uncertainty_half_step
 
 from legdrop_daq.contract import (
     BATCH_QOS,
@@ -128,9 +128,8 @@ ROUNDING = {"_j": 0.5e-6, "_m": 0.5e-7, "_n": 0.5e-3, "_s": 0.5e-6, "_mps": 0.5e
 def rounding(key: str, figures: dict | None = None) -> float:
     """Half the step a figure is written to: the second digit of its
     uncertainty where it has one, else its kind's resolution."""
-    u = (figures or {}).get(key[: -len("_j")] + "_uncertainty_j") if key.endswith("_j") else None
-    if u:
-        return 0.5 * 10.0 ** (math.floor(math.log10(u)) - 1) + 1e-12
+    if figures and (step := uncertainty_half_step(key, figures)):
+        return step + 1e-12
     return next(v for unit, v in ROUNDING.items() if key.endswith(unit)) + 1e-12
 
 

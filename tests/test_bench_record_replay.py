@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from written_digits import uncertainty_half_step
 
 from legdrop_analysis.drop_messages import figures_of
 from legdrop_daq.contract import DROP_TOPIC, RESULT_QOS, rclpy_qos
@@ -42,15 +43,6 @@ def by_contact(figures):
     return {(f["index"], f["bounce"]): f for f in figures}
 
 
-def _uncertainty_half_step(name, *records):
-    """An energy is written to the second digit of its uncertainty: half that step."""
-    if name not in ENERGIES:
-        return 0.0
-    us = [r.get(name.replace("_j", "_uncertainty_j")) for r in records]
-    us = [u for u in us if u]
-    return 0.5 * 10.0 ** (math.floor(math.log10(max(us))) - 1) if us else 0.0
-
-
 def assert_same(reference, other, what):
     assert set(other) == set(reference), what
     for key, want in reference.items():
@@ -59,7 +51,7 @@ def assert_same(reference, other, what):
             if want[name] is None:
                 assert got[name] is None, (what, key, name)
             else:
-                step = max(half_step, _uncertainty_half_step(name, want, got))
+                step = max(half_step, uncertainty_half_step(name, want, got))
                 # (a stamp near 1.8e9 s is a float with 0.24 us steps)
                 step += 2.0 * math.ulp(want[name])
                 assert abs(got[name] - want[name]) <= step + 1e-12, (what, key, name)

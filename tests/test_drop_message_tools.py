@@ -16,6 +16,7 @@ from analytic_drops import Leg, Sensors, drop_sequence, feed, sample
 from rclpy.serialization import serialize_message
 from rosbags.typesys import Stores, get_typestore
 from tool_models import PlotJugglerData, foxglove_diagnostics, plotjuggler_diagnostics
+from written_digits import uncertainty_half_step
 
 from legdrop_analysis.drop_messages import (
     drop_message,
@@ -36,9 +37,8 @@ HALF_STEP = {"_j": 0.5e-6, "_m": 0.5e-7, "_n": 0.5e-3, "_s": 0.5e-6, "_mps": 0.5
 
 
 def half_step(key: str, figures: dict | None = None) -> float:
-    u = (figures or {}).get(key.replace("_j", "_uncertainty_j")) if key.endswith("_j") else None
-    if u:
-        return 0.5 * 10.0 ** (math.floor(math.log10(u)) - 1)  # the uncertainty's second digit
+    if figures and (step := uncertainty_half_step(key, figures)):
+        return step
     if key in ("mass_kg", "height_m"):
         return 0.0  # the condition's own figures, not rounded
     if key == "touch_down_fit_rms_m":
