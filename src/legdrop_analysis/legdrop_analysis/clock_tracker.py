@@ -27,7 +27,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from legdrop_analysis.encoder_clock import ClockSettings, SegmentClock, assign, measure_clock
+from legdrop_analysis.encoder_clock import (
+    NOT_READ,
+    ClockSettings,
+    SegmentClock,
+    assign,
+    measure_clock,
+)
 
 #: encoder_internal_rate_hz: find the clock in the data
 AUTO = "auto"
@@ -55,7 +61,12 @@ class ClockEstimate:
       its standard uncertainty (NaN when the phase is not known: the
       positions are then put at the mean age);
     - source: where it came from ("auto: 12 flights", "forced", "none", ...);
-    - flights: flights that gave it; warning: why it is weak, or None.
+    - flights: flights that gave it; warning: why it is weak, or None;
+    - drift_hz_per_s, drift_std_hz_per_s: the rate's change per second
+      (``rate_hz`` holds at ``phase_s``; the samples' phase is then
+      quadratic in time) and its standard uncertainty;
+    - rate_walk_hz2_per_s: the variance per second of the rate's random walk
+      the tracker allows (what it predicts beyond the drift).
     """
 
     hold: bool
@@ -66,6 +77,9 @@ class ClockEstimate:
     source: str
     flights: int = 0
     warning: str | None = None
+    drift_hz_per_s: float = 0.0
+    drift_std_hz_per_s: float = 0.0
+    rate_walk_hz2_per_s: float = 0.0
 
     @property
     def period_s(self) -> float:
@@ -88,7 +102,29 @@ class ClockEstimate:
             return t
         if not math.isfinite(self.phase_s):
             return t - 0.5 * self.period_s
-        return assign(t, self.phase_s, self.period_s)
+        if not self.drift_hz_per_s:
+            return assign(t, self.phase_s, self.period_s)
+        return drifting_samples(t, self.phase_s, self.rate_hz, self.drift_hz_per_s)
+
+
+def cycles(t: np.ndarray | float, phase: float, rate: float, drift: float) -> np.ndarray | float:
+    """Internal periods from the sample at ``phase`` to ``t``, the rate
+    ``rate`` at ``phase`` changing by ``drift`` (Hz) per second."""
+    d = np.asarray(t, dtype=np.float64) - phase
+    return d * (rate + 0.5 * drift * d)
+
+
+def sample_time(k: np.ndarray | float, phase: float, rate: float, drift: float) -> np.ndarray:
+    """The time of internal sample ``k`` (counted from the one at ``phase``):
+    the root of ``cycles = k`` near k / rate."""
+    k = np.asarray(k, dtype=np.float64)
+    return phase + 2.0 * k / (rate + np.sqrt(np.maximum(rate * rate + 2.0 * drift * k, 0.0)))
+
+
+def drifting_samples(t: np.ndarray, phase: float, rate: float, drift: float) -> np.ndarray:
+    """The latest internal sample not after each read at ``t`` of a clock
+    whose rate changes linearly (``sample_time`` of the whole cycles)."""
+    return sample_time(np.floor(cycles(t, phase, rate, drift)), phase, rate, drift)
 
 
 class EncoderClockTracker:
@@ -122,7 +158,14 @@ class EncoderClockTracker:
         self._phase_floor = math.inf  # best single phase measurement of the chain
         self.last: SegmentClock | None = None
         #: the rate's change per second seen when a count was last lost
+        #: (relative), and signed in Hz per second with its standard
+        #: uncertainty (0, 0 until two measured flights tell)
         self.drift_per_s = 0.0
+        self.drift_hz_per_s = 0.0
+        self.drift_std_hz_per_s = 0.0
+        self._epoch = math.nan  # where the state's rate was measured
+        self._epoch_std = 0.0
+        self._lost: tuple[np.ndarray, np.ndarray, float] | None = None  # the state at a loss
 
     @property
     def forced_rate(self) -> float | None:
@@ -160,8 +203,15 @@ class EncoderClockTracker:
         if prior is not None and forced is None and not self._fits(segment):
             # The tracked clock does not read this flight: measure it afresh.
             self.losses += 1
+            if self._x is not None:
+                self._lost = (self._x, self._cov, self._epoch)
             self._x = None
+            prior = None
             segment = measure_clock(t, y, settings=self.settings)
+        if prior is None and forced is None and segment.hold:
+            old = self._lost if self._lost is not None else self._state()
+            if old is not None:
+                segment = self._end_phase(t, y, segment, old)
         self.last = segment
         if segment.hold is None:
             self.undecided += 1
@@ -172,11 +222,36 @@ class EncoderClockTracker:
             self._update(segment, phase_only=forced is not None or prior is not None)
         return segment
 
+    def _state(self) -> tuple[np.ndarray, np.ndarray, float] | None:
+        return None if self._x is None else (self._x, self._cov, self._epoch)
+
+    def _end_phase(
+        self, t: np.ndarray, y: np.ndarray, seg: SegmentClock, old: tuple
+    ) -> SegmentClock:
+        """A flight measured afresh after a loss, its phase read again on its
+        last ``locked_span_s`` at the rate there: a drift (the rate the
+        measurement gives is the stretch's mean, the rate at its middle)
+        bends the lattice by a quarter of it times the span squared, which
+        the straight lattice fitted to the whole stretch shares out between
+        its ends and middle."""
+        x_old, _, epoch_old = old
+        middle = 0.5 * (seg.t_start + seg.t_end)
+        if not middle > epoch_old:
+            return seg
+        drift = (seg.rate_hz - float(x_old[1])) / (middle - epoch_old)
+        t_last = seg.t_end - 0.5 * self.locked_span_s
+        rate = seg.rate_hz + drift * (t_last - middle)
+        settings = replace(self.settings, max_span_s=self.locked_span_s)
+        again = measure_clock(t, y, rate_hz=rate, prior=(seg.phase_s, rate), settings=settings)
+        if again.hold is not True:
+            return seg
+        return replace(seg, phase_s=again.phase_s, phase_std_s=again.phase_std_s)
+
     def _fits(self, seg: SegmentClock) -> bool:
         """Whether a flight read at the tracked clock is one the clock
         predicts (its phase within reach of the prediction)."""
         if seg.hold is not True or self._x is None:
-            return seg.hold is None
+            return seg.hold is None and seg.reason != NOT_READ
         x, cov = self._predict(seg.phase_s)
         reach = CONNECT_SIGMAS * (math.sqrt(cov[0, 0]) + seg.phase_std_s)
         return reach < 0.5 / x[1] and abs(seg.phase_s - x[0]) <= reach + 0.5e-6
@@ -196,15 +271,28 @@ class EncoderClockTracker:
                 self._kalman(x, cov, z, seg, phase_only)
                 self.connected += 1
                 self._phase_floor = min(self._phase_floor, seg.phase_std_s)
+                self._epoch = seg.phase_s
                 return
             self.losses += 1
-            # How fast the rate moved since the last flight (per second):
-            # a contact slips by half of it times its duration squared.
-            elapsed = abs(seg.phase_s - float(self._x[0]))
-            if elapsed > 0:
-                self.drift_per_s = abs(seg.rate_hz - float(x[1])) / float(x[1]) / elapsed
+            self._lost = (self._x, self._cov, self._epoch)
         rate_var = 0.0 if self.forced_rate is not None else seg.rate_std_hz**2
+        # (a stretch measured whole gives its mean rate: the rate at its middle)
+        epoch = seg.phase_s if phase_only else 0.5 * (seg.t_start + seg.t_end)
+        # (the fit weighs the reads by their speed: where in the stretch its
+        # rate holds is known to its length, a uniform spread)
+        self._epoch_std = 0.0 if phase_only else (seg.t_end - seg.t_start) / math.sqrt(12)
+        if self._lost is not None and self.forced_rate is None:
+            # How fast the rate moved since the last clock (Hz per second): a
+            # contact slips by half of it times its duration squared.
+            x_old, cov_old, epoch_old = self._lost
+            elapsed = epoch - epoch_old
+            if elapsed > 0:
+                self.drift_hz_per_s = (seg.rate_hz - float(x_old[1])) / elapsed
+                self.drift_std_hz_per_s = math.sqrt(rate_var + cov_old[1, 1]) / elapsed
+                self.drift_per_s = abs(self.drift_hz_per_s) / float(x_old[1])
+        self._lost = None
         self._x, self._cov = z, np.diag([seg.phase_std_s**2, rate_var])
+        self._epoch = epoch
         self.connected = 1
         self._phase_floor = seg.phase_std_s
 
@@ -221,8 +309,11 @@ class EncoderClockTracker:
         self._x = x + gain @ (z - x)
         self._cov = (np.eye(2) - gain) @ cov
 
-    def _predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """State and covariance moved to the internal sample nearest ``t``."""
+    def _predict(self, t: float, *, drift_modelled: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """State and covariance moved to the internal sample nearest ``t``; a
+        drift seen (and not ``drift_modelled`` by the caller) moves the phase
+        by half of it times the time squared, which the constant rate does
+        not follow: that is added to the phase's variance."""
         assert self._x is not None
         theta, rate = float(self._x[0]), float(self._x[1])
         m = round((t - theta) * rate)
@@ -236,6 +327,8 @@ class EncoderClockTracker:
                 [[a**3 / (3 * rate**2), -math.copysign(a * a / (2 * rate), dt)],
                  [-math.copysign(a * a / (2 * rate), dt), a]]
             )  # fmt: skip
+            if not drift_modelled and self.drift_hz_per_s:
+                cov[0, 0] += (0.5 * abs(self.drift_hz_per_s) * dt * dt / rate) ** 2
         return np.array([theta + dt, rate]), cov
 
     def estimate(self, t: float) -> ClockEstimate:
@@ -263,7 +356,8 @@ class EncoderClockTracker:
                 "the encoder's internal clock is not measured yet (no flight fast enough"
                 " before this contact): positions put half a period before their reads",
             )  # fmt: skip
-        x, cov = self._predict(t)
+        drifting = self.connected == 1 and self.drift_std_hz_per_s > 0
+        x, cov = self._predict(t, drift_modelled=drifting)
         period = 1.0 / x[1]
         phase_std = max(math.sqrt(max(cov[0, 0], 0.0)), self._phase_floor)
         rate_std = math.sqrt(max(cov[1, 1], 0.0))
@@ -277,12 +371,38 @@ class EncoderClockTracker:
                 f" ({phase_std * 1e6:.0f} us): positions put half a period before their reads",
             )  # fmt: skip
         warning = conflict
-        slip = 0.5 * self.drift_per_s * SLIP_CONTACT_S**2
-        if self.connected == 1 and slip > SLIP_WARN_S:
-            warning = (
-                f"the encoder's clock drifts {self.drift_per_s * 1e6:.0f} ppm a second: within"
-                f" a contact its samples slip by up to {slip * 1e6:.0f} us"
-            )
-        return ClockEstimate(
-            True, float(x[1]), rate_std, float(x[0]), phase_std, source, self.connected, warning
-        )
+        walk = 0.0 if forced is not None else (self.rate_walk_ppm * 1e-6 * x[1]) ** 2
+        clock = ClockEstimate(
+            True, float(x[1]), rate_std, float(x[0]), phase_std, source, self.connected, warning,
+            rate_walk_hz2_per_s=walk,
+        )  # fmt: skip
+        if drifting:
+            clock = self._drifted(clock, t)
+            slip = 0.5 * self.drift_std_hz_per_s / clock.rate_hz * SLIP_CONTACT_S**2
+            if slip > SLIP_WARN_S:
+                clock = replace(clock, warning=(
+                    f"the encoder's clock drifts {self.drift_per_s * 1e6:.0f} ppm a second,"
+                    f" known to {self.drift_std_hz_per_s / clock.rate_hz * 1e6:.0f}: within a"
+                    f" contact its samples slip by up to {slip * 1e6:.0f} us"
+                ))  # fmt: skip
+        return clock
+
+    def _drifted(self, clock: ClockEstimate, t: float) -> ClockEstimate:
+        """``clock`` (the state moved to ``t`` at a constant rate) with the
+        drift seen between the last two measured flights: the state's rate
+        moved from where it was measured, the phase quadratic to ``t``."""
+        assert self._x is not None
+        theta, drift, drift_std = float(self._x[0]), self.drift_hz_per_s, self.drift_std_hz_per_s
+        rate = float(self._x[1]) + drift * (theta - self._epoch)
+        k = round(float(cycles(t, theta, rate, drift)))
+        phase = float(sample_time(k, theta, rate, drift))
+        # the drift's uncertainty: on the rate from its epoch, on the phase from theta
+        a, b = phase - self._epoch, theta - self._epoch
+        phase_std = math.hypot(clock.phase_std_s, 0.5 * drift_std * abs(a * a - b * b) / rate)
+        return replace(
+            clock, rate_hz=rate + drift * (phase - theta), phase_s=phase, phase_std_s=phase_std,
+            rate_std_hz=math.hypot(
+                clock.rate_std_hz, drift_std * abs(a), drift * self._epoch_std
+            ),
+            drift_hz_per_s=drift, drift_std_hz_per_s=drift_std,
+        )  # fmt: skip

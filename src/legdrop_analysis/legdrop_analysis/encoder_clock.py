@@ -42,6 +42,9 @@ from legdrop_daq.as5311 import INTERNAL_RATE_HZ
 #: that says "hold": a hold's sawtooth at flight speed is ten to a hundred
 #: times the noise; a fourfold drop is far beyond what chance gives.
 HOLD_RATIO = 4.0
+#: Why a stretch read at a tracked clock (``prior``) is refused: that clock's
+#: lattice does not put its positions on a smooth curve (it has moved).
+NOT_READ = "the clock given does not put the positions on a smooth curve"
 
 
 @dataclass(frozen=True)
@@ -184,7 +187,9 @@ def measure_clock(
     ``y`` (heights, m) of one stretch of smooth motion; ``rate_hz`` forces the
     rate (None: found). ``prior``: (an internal sample time, rate) known well
     enough to count samples across the stretch (a tracked clock): steps 1
-    and 2 are then skipped. See the module doc."""
+    and 2 are then skipped, and a lattice that does not drop the residual
+    as a hold would (the clock has moved) is refused (``NOT_READ``). See
+    the module doc."""
     s = settings or ClockSettings()
     t = np.asarray(t, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
@@ -217,7 +222,7 @@ def measure_clock(
         phase = prior[0] - t_a - math.floor((prior[0] - t_a) / period) * period
         return _finish(
             x, yy, spline=spline, phase=phase, period=period, rss_read=rss_read,
-            no_hold=no_hold, t_a=t_a, t_b=t_b, fixed=rate_hz,
+            no_hold=no_hold, t_a=t_a, t_b=t_b, fixed=rate_hz, verify=True,
         )  # fmt: skip
     # 1. each read's internal sample time, up to the curve's local shift
     tau = x + r_read / v
@@ -260,8 +265,10 @@ def _finish(
     t_a: float,
     t_b: float,
     fixed: float | None,
+    verify: bool = False,
 ) -> SegmentClock:
-    """Steps 3 and 4 of the module doc, from a lattice near the right one."""
+    """Steps 3 and 4 of the module doc, from a lattice near the right one;
+    ``verify``: a lattice given (not searched) must pass the hold verdict."""
     s_fixed = fixed is not None
     n = len(x)
     region = None
@@ -281,6 +288,10 @@ def _finish(
     # 4. the verdict
     if not s_fixed and rss_read < HOLD_RATIO * rss:
         return no_hold(1.0 / period)
+    if verify and rss_read < HOLD_RATIO * rss:
+        # (the stretch is fast enough for a hold to show far above the noise:
+        # fast_stretch; the lattice is wrong, not the motion slow)
+        return _undecided(NOT_READ, x + t_a, noise)
     if region is None:
         return _undecided("no lattice assigns the reads consistently", x + t_a, noise)
     last = float(tau_fit[-1])

@@ -20,6 +20,7 @@ import numpy as np
 
 from legdrop_analysis.alignment import AlignmentError, LagFit, estimate_force_lag
 from legdrop_analysis.clock_tracker import ClockEstimate, EncoderClockTracker
+from legdrop_analysis.contact_clock import AFTER_SETTLE_S, across_contact
 from legdrop_analysis.contact_scan import Contact
 from legdrop_analysis.lag_pool import LagPool, PooledLag
 from legdrop_analysis.settings import AnalysisSettings
@@ -97,7 +98,8 @@ class SensorTiming:
     def encoder_clock(
         self, encoder: SampleSeries, contact: Contact, s: AnalysisSettings
     ) -> ClockEstimate:
-        """Take in the flight before ``contact``; the clock for the contact."""
+        """Take in the flight before ``contact``; the clock for the contact,
+        pinned to the flight after it (legdrop_analysis.contact_clock)."""
         t0, t1 = self.flight_window(contact, s)
         if t1 > t0:
             doubts = encoder.doubts(t0, t1)
@@ -107,7 +109,16 @@ class SensorTiming:
                 # of a pole pair would spoil the parabola the clock is read from.
                 t1 = float(doubts.min()) - 1e-9
             self.clock.observe(*_view(encoder, t0, t1))
-        return self.clock.estimate(contact.t_start)
+        clock = self.clock.estimate(contact.t_start)
+        if contact.kind != "lift_off" or self.clock.forced_rate is not None:
+            return clock  # (a rate given is used as it is)
+        # The flight after lift-off, up to the look-ahead the analysis waits
+        # for (live and offline alike), pins the clock inside the contact.
+        a0, a1 = contact.t_release + AFTER_SETTLE_S, contact.t_release + s.lookahead_s
+        doubts = encoder.doubts(a0, a1)
+        if len(doubts):
+            a1 = float(doubts.min()) - 1e-9
+        return across_contact(clock, *_view(encoder, a0, a1), self.clock.settings)
 
     def force_lag(
         self,
