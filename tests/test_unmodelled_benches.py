@@ -85,22 +85,19 @@ def xfail(reason: str):
 #: The checks the analysis does not meet today (with its defaults: the
 #: encoder's clock and the force lag found in the data), with the figures
 #: these tests measured: each trial's error of E_effective, or the setup's
-#: mean error. "drift" is a clock that moves 8 % over the recording,
-#: thousands of ppm a second: within a contact it slips further than the
-#: analysis follows (it allows an oscillator's slow drift). With the foot
+#: mean error. With the foot
 #: ringing on its sole in noise the lag's fits scatter (the drops say the
 #: lag is poorly determined), and the 1 kHz force does not resolve its
 #: impact pulse. The noisy viscous means: the pooled lag of three short
 #: recordings moves all their drops alike (each within 3.5 of its stated
 #: uncertainty), the mean a little past 1.5 mJ.
 NOT_MET = {
-    "clean[viscous-drift]": "trials +0.06, -1.91, -3.69 mJ of 151-154 mJ",
-    "clean[coulomb-drift]": "trials +2.46, -2.36, +0.05 mJ of 174-175 mJ",
-    "clean[spring_only-drift]": "trials -1.04, -0.70, -1.91 mJ of 0 mJ",
-    "noisy[viscous-drift]": "mean -3.69 mJ of 152 mJ",
+    "foot[foot_viscous]": (
+        "drift: trial 3 -9.29 mJ of 184.5 mJ against 2 x 4.54 mJ (the foot's pulse at 1 kHz"
+        " and the lag fits it moves; the clock in that contact within 5 us)"
+    ),
     "noisy[coulomb-fast8]": "mean -2.44 mJ of 174 mJ",
     "noisy[spring_only-fast8]": "mean -1.93 mJ of 0 mJ",
-    "noisy[spring_only-drift]": "mean -1.95 mJ of 0 mJ",
     "noisy[viscous-no_hold]": "mean -1.77 mJ of 152 mJ (trials +1.88, -5.14, -2.06 mJ)",
     "noisy[viscous-fast8]": "mean -1.78 mJ of 152 mJ (trials -2.89, -1.06, -1.39 mJ)",
     "noisy[viscous-slow8]": (

@@ -36,13 +36,16 @@ from legdrop_analysis.clock_tracker import (
     cycles,
     sample_time,
 )
-from legdrop_analysis.encoder_clock import ClockSettings, SegmentClock, measure_clock
+from legdrop_analysis.encoder_clock import NOT_READ, ClockSettings, SegmentClock, measure_clock
 
 #: the flight after starts this long after the release (the foot leaving
 #: the plate: the force there is under half the contact threshold)
 AFTER_SETTLE_S = 0.002
 #: the shortest stretch of that flight read (at flight speed about 60 reads)
 AFTER_MIN_SPAN_S = 0.006
+#: the end of a clock's source when the clock moved within the contact
+#: more than it allows (or its count across the contact is not sure)
+MOVED = "across the contact not resolved"
 #: the float resolution of stamps near 2e9 s, allowed as slack on the count
 STAMP_SLACK_S = 0.5e-6
 
@@ -56,6 +59,15 @@ def across_contact(
     if not before.hold or not math.isfinite(before.phase_s):
         return before
     after = _read_after(before, t, y, settings)
+    if after.reason == NOT_READ:
+        return replace(
+            before, source=f"{before.source}, {MOVED}",
+            warning=_join(before.warning, (
+                "the clock before touch-down does not read the flight after lift-off: the"
+                " encoder clock moved within the contact; its positions timed by the clock"
+                " before it"
+            )),
+        )  # fmt: skip
     if after.hold is not True:
         why = after.reason or "it shows no sample-and-hold"
         return replace(before, source=f"{before.source}, flight after not read ({why})")
@@ -75,7 +87,7 @@ def across_contact(
     slip_us = (predicted - count) / rate_b * 1e6
     if CONNECT_SIGMAS * sigma >= 0.5:
         return replace(
-            before, source=f"{before.source}, not counted across the contact",
+            before, source=f"{before.source}, {MOVED}",
             warning=_join(before.warning, (
                 f"the encoder clock's samples cannot be counted across the contact (known to"
                 f" {sigma / rate_b * 1e6:.0f} us): its positions timed by the clock before it"
@@ -83,7 +95,7 @@ def across_contact(
         )  # fmt: skip
     if abs(predicted - count) > CONNECT_SIGMAS * sigma + STAMP_SLACK_S * rate_b:
         return replace(
-            before, source=f"{before.source}, disagrees with the flight after",
+            before, source=f"{before.source}, {MOVED}",
             warning=_join(before.warning, (
                 f"the flight after lift-off puts the encoder clock {slip_us:+.1f} us from the"
                 f" clock before touch-down (it allows {CONNECT_SIGMAS * sigma / rate_b * 1e6:.1f}"

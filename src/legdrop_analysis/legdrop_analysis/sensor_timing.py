@@ -20,7 +20,7 @@ import numpy as np
 
 from legdrop_analysis.alignment import AlignmentError, LagFit, estimate_force_lag
 from legdrop_analysis.clock_tracker import ClockEstimate, EncoderClockTracker
-from legdrop_analysis.contact_clock import AFTER_SETTLE_S, across_contact
+from legdrop_analysis.contact_clock import AFTER_SETTLE_S, MOVED, across_contact
 from legdrop_analysis.contact_scan import Contact
 from legdrop_analysis.lag_pool import LagPool, PooledLag
 from legdrop_analysis.settings import AnalysisSettings
@@ -73,6 +73,7 @@ class SensorTiming:
         self._history = settings.force_lag_history
         self._pooled: PooledLag | None = None
         self._since_fit = 0
+        self._clock_moved = False  # the last contact's clock disagreed across it
 
     @property
     def pooled_lag_s(self) -> float | None:
@@ -110,6 +111,7 @@ class SensorTiming:
                 t1 = float(doubts.min()) - 1e-9
             self.clock.observe(*_view(encoder, t0, t1))
         clock = self.clock.estimate(contact.t_start)
+        self._clock_moved = False
         if contact.kind != "lift_off" or self.clock.forced_rate is not None:
             return clock  # (a rate given is used as it is)
         # The flight after lift-off, up to the look-ahead the analysis waits
@@ -118,7 +120,9 @@ class SensorTiming:
         doubts = encoder.doubts(a0, a1)
         if len(doubts):
             a1 = float(doubts.min()) - 1e-9
-        return across_contact(clock, *_view(encoder, a0, a1), self.clock.settings)
+        clock = across_contact(clock, *_view(encoder, a0, a1), self.clock.settings)
+        self._clock_moved = clock.source.endswith(MOVED)
+        return clock
 
     def force_lag(
         self,
@@ -138,7 +142,9 @@ class SensorTiming:
             return ForceLag(s.force_lag_s, math.nan, "fixed")
         self._history = s.force_lag_history
         fit = None
-        if self._wants_fit():
+        # (a contact whose positions' times are known to be off does not
+        # fit the lag: its fit would move every later contact's)
+        if self._wants_fit() and not self._clock_moved:
             try:
                 fit = estimate_force_lag(
                     te, ye, tf, ff, t_first=contact.t_start, t_last=contact.t_last, mass_kg=mass
