@@ -1,5 +1,5 @@
 # legdrop: `make demo` runs the demo, `make test` the test suite, `make
-# test-bench` the long campaigns through the real nodes.
+# test-bench` the long checks (campaigns through the real nodes, the colcon install).
 # Both call `make setup` first, which creates .venv and installs everything
 # into it (no root needed); it does nothing when nothing changed.
 
@@ -33,8 +33,9 @@ TEST_WORKERS ?= 2
 test: setup
 	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
-# The long emulated-bench campaigns through the real nodes (tests marked
-# campaign, left out of `make test`).
+# The long checks (tests marked campaign, left out of `make test`): the
+# emulated bench's campaigns through the real nodes, the composition table
+# through the pipeline, the colcon install, the noisy many-drop means.
 test-bench: setup
 	$(PY) -m pytest -m campaign $(PYTEST_ARGS)
 

@@ -47,9 +47,16 @@ def pytest_configure(config: pytest.Config) -> None:
     os.environ.update(env)
 
 
-#: Modules of long campaigns through the real nodes: `make test-bench` runs
-#: them (pytest -m campaign), `make test` leaves them out (pytest.ini).
-CAMPAIGN_MODULES = ("test_emulated_bench.py", "test_bench_record_replay.py")
+#: Modules of the long checks: the emulated bench's campaigns through the
+#: real nodes, the paper's composition table through legdrop-sim and
+#: legdrop-analyze, the colcon install. `make test-bench` runs them (pytest
+#: -m campaign), `make test` leaves them out (pytest.ini).
+CAMPAIGN_MODULES = (
+    "test_emulated_bench.py",
+    "test_bench_record_replay.py",
+    "test_sim_composition.py",
+    "test_colcon_install.py",
+)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -30,6 +30,15 @@ MASSLESS = ("viscous", "coulomb", "spring_only")
 FEET = ("foot_viscous", "foot_spring_only")
 NOISY = (*MASSLESS, "foot_viscous")
 TRIALS = 3
+#: Free drops per setup behind a noisy setup mean. One noisy drop scatters
+#: by about 1.8 mJ from the force channel's noise alone (0.15 N RMS at 1 kHz
+#: over the loop: its `e_effective_u_force_noise_j`), so a mean of three
+#: trials has a standard error near 1.05 mJ whatever the analysis does, and
+#: within 1.5 mJ on three trials tests the noise draw, not the analysis.
+#: Sixteen bring it to about 0.5 mJ: the mean then tests the bias, on two
+#: campaigns (their own drops and noise).
+MEAN_TRIALS = 16
+MEAN_SEEDS = (7, 1)
 ENERGIES = ("e_effective_j", "e_loading_j", "e_return_j")
 
 
@@ -41,30 +50,37 @@ class Bench:
         self._campaigns: dict[tuple[str, ...], Campaign] = {}
         self._analysed: dict[tuple, dict] = {}
 
-    def campaign(self, setups: tuple[str, ...], slow: int = 0) -> Campaign:
-        key = (*setups, str(slow))
+    def campaign(self, setups: tuple[str, ...], trials: int = TRIALS, seed: int = 7) -> Campaign:
+        key = (*setups, str(trials), str(seed))
         if key not in self._campaigns:
             plan = Plan(
-                tuple(SETUPS[s] for s in setups), free_trials=TRIALS, slow_trials=slow, seed=7
+                tuple(SETUPS[s] for s in setups), free_trials=trials, slow_trials=0, seed=seed
             )
             self._campaigns[key] = build(plan)
         return self._campaigns[key]
 
-    def analysed(self, setups: tuple[str, ...], timing: str, *, noisy: bool, lag_s: float = 0.0):
+    def analysed(
+        self, setups: tuple[str, ...], timing: str, *, noisy: bool, lag_s: float = 0.0,
+        trials: int = TRIALS, seed: int = 7,
+    ):  # fmt: skip
         """(campaign, legdrop-analyze's JSON) of the setups' bag, recorded with these sensors."""
-        key = (setups, timing, noisy, lag_s)
+        key = (setups, timing, noisy, lag_s, trials, seed)
         if key not in self._analysed:
-            campaign = self.campaign(setups)
-            seed = 11 + list(TIMINGS).index(timing)  # each timing its own noise
-            recording = campaign.record(*sensors(timing, noisy=noisy, lag_s=lag_s), seed=seed)
-            name = f"{'-'.join(setups)}-{timing}-{'noisy' if noisy else 'clean'}-{lag_s}"
+            campaign = self.campaign(setups, trials, seed)
+            # each timing and campaign its own noise
+            noise_seed = 11 + list(TIMINGS).index(timing) + 100 * (seed != 7)
+            recording = campaign.record(*sensors(timing, noisy=noisy, lag_s=lag_s), seed=noise_seed)
+            name = f"{'-'.join(setups)}-{timing}-{'noisy' if noisy else 'clean'}-{lag_s}-{trials}"
+            name += f"-{seed}"
             storage = "sqlite3" if noisy else "mcap"
             bag = write_bag(self.folder / name, recording, storage=storage)
             self._analysed[key] = (campaign, analyze(bag))
         return self._analysed[key]
 
-    def scored(self, setups, timing, *, noisy, setup=None, lag_s=0.0) -> list[Scored]:
-        campaign, out = self.analysed(setups, timing, noisy=noisy, lag_s=lag_s)
+    def scored(self, setups, timing, *, noisy, setup=None, lag_s=0.0, trials=TRIALS, seed=7):
+        campaign, out = self.analysed(
+            setups, timing, noisy=noisy, lag_s=lag_s, trials=trials, seed=seed
+        )
         truths = [t for t in campaign.first_contacts() if setup in (None, t.setup)]
         return match(truths, out["drops"])
 
@@ -84,29 +100,18 @@ def xfail(reason: str):
 
 #: The checks the analysis does not meet today (with its defaults: the
 #: encoder's clock and the force lag found in the data), with the figures
-#: these tests measured: each trial's error of E_effective, or the setup's
-#: mean error. "drift" is a clock that moves 8 % over the recording,
-#: thousands of ppm a second: within a contact it slips further than the
-#: analysis follows (it allows an oscillator's slow drift). With the foot
-#: ringing on its sole in noise the lag's fits scatter (the drops say the
-#: lag is poorly determined), and the 1 kHz force does not resolve its
-#: impact pulse. The noisy viscous means: the pooled lag of three short
-#: recordings moves all their drops alike (each within 3.5 of its stated
-#: uncertainty), the mean a little past 1.5 mJ.
+#: these tests measured: each trial's error of E_effective. "drift" is a
+#: clock that moves 8 % over the recording, thousands of ppm a second:
+#: within a contact it slips further than the analysis follows (it allows
+#: an oscillator's slow drift). Two noisy means of the second campaign
+#: (sixteen trials each) end a little past their limit, every trial of them
+#: on the same side (the recording's pooled lag moves its drops alike).
 NOT_MET = {
+    "mean[viscous-no_hold-seed1]": "mean -1.55 mJ of 153.4 mJ (limit 1.53 mJ)",
+    "mean[spring_only-10.4kHz-seed1]": "mean -1.61 mJ of 0 mJ (limit 1.5 mJ)",
     "clean[viscous-drift]": "trials +0.06, -1.91, -3.69 mJ of 151-154 mJ",
     "clean[coulomb-drift]": "trials +2.46, -2.36, +0.05 mJ of 174-175 mJ",
     "clean[spring_only-drift]": "trials -1.04, -0.70, -1.91 mJ of 0 mJ",
-    "noisy[viscous-drift]": "mean -3.69 mJ of 152 mJ",
-    "noisy[coulomb-fast8]": "mean -2.44 mJ of 174 mJ",
-    "noisy[spring_only-fast8]": "mean -1.93 mJ of 0 mJ",
-    "noisy[spring_only-drift]": "mean -1.95 mJ of 0 mJ",
-    "noisy[viscous-no_hold]": "mean -1.77 mJ of 152 mJ (trials +1.88, -5.14, -2.06 mJ)",
-    "noisy[viscous-fast8]": "mean -1.78 mJ of 152 mJ (trials -2.89, -1.06, -1.39 mJ)",
-    "noisy[viscous-slow8]": (
-        "mean +2.32 mJ of 152 mJ: trial 2's touch-down 277 us early (the onset fit's; its"
-        " stated uncertainty holds it, error +2.91 of 5.03 mJ)"
-    ),
 }
 
 
@@ -173,21 +178,27 @@ def test_noise_free_foot_on_its_sole_within_its_stated_uncertainty(bench, foot):
 # ----------------------------------------------------------------- noisy
 
 
-NOISY_CASES = [
-    case("noisy", setup, timing, id=f"{setup}-{timing}") for setup in NOISY for timing in TIMINGS
+def noisy_scored(
+    bench: Bench, setup: str, timing: str, trials: int = TRIALS, seed: int = 7
+) -> list[Scored]:
+    setups = MASSLESS if setup in MASSLESS else FEET
+    return bench.scored(setups, timing, noisy=True, setup=setup, trials=trials, seed=seed)
+
+
+NOISY_MEAN_CASES = [
+    case("mean", setup, timing, seed, id=f"{setup}-{timing}-seed{seed}")
+    for seed in MEAN_SEEDS
+    for setup in NOISY
+    for timing in TIMINGS
 ]
 
 
-def noisy_scored(bench: Bench, setup: str, timing: str) -> list[Scored]:
-    setups = MASSLESS if setup in MASSLESS else FEET
-    return bench.scored(setups, timing, noisy=True, setup=setup)
-
-
-@pytest.mark.parametrize(("setup", "timing"), NOISY_CASES)
-def test_noisy_setup_mean_within_1_percent_or_1_5_mJ(bench, setup, timing):
-    scored = noisy_scored(bench, setup, timing)
+@pytest.mark.campaign
+@pytest.mark.parametrize(("setup", "timing", "seed"), NOISY_MEAN_CASES)
+def test_noisy_setup_mean_within_1_percent_or_1_5_mJ(bench, setup, timing, seed):
+    scored = noisy_scored(bench, setup, timing, MEAN_TRIALS, seed)
     errors = [s.error_j for s in scored]
-    assert len(errors) == TRIALS and None not in errors, report(scored)
+    assert len(errors) == MEAN_TRIALS and None not in errors, report(scored)
     truth = float(np.mean([s.truth.e_effective_j for s in scored]))
     mean_error = float(np.mean(errors))
     assert abs(mean_error) <= max(0.01 * abs(truth), 1.5e-3), (
