@@ -20,7 +20,8 @@ import pytest
 from analytic_drops import Leg, Sensors, drop_sequence, feed, sample
 
 from legdrop_analysis.alignment import LagFitSettings
-from legdrop_analysis.composition import Stat, compose
+from legdrop_analysis.composition import Stat, compose, shared_lag_part
+from legdrop_analysis.drop_result import DropResult
 from legdrop_analysis.filters import moving_average
 from legdrop_analysis.loop_weights import loop_weights, moving_average_transpose
 from legdrop_analysis.segmentation import AnalysisSettings, DropAnalyser
@@ -278,7 +279,8 @@ def test_composition_rows_carry_each_means_standard_error():
     leg = Leg(k=2000.0, d=20.0, f0=2.0)
     results = []
     for seed in range(3):
-        _, r = analytic_results(leg, Sensors(), seed)
+        # (no lag pooled: nothing the drops share, the scatter alone)
+        _, r = analytic_results(leg, Sensors(), seed, force_alignment="none")
         r.figures["setup"] = "spring_only"
         results.append(r)
     (row,) = compose(results)
@@ -286,3 +288,25 @@ def test_composition_rows_carry_each_means_standard_error():
     d = row.as_dict()
     assert d["e_effective_sem_j"] == pytest.approx(np.std(values, ddof=1) / math.sqrt(3))
     assert d["e_effective_std_j"] == pytest.approx(np.std(values, ddof=1))  # kept
+
+
+def test_a_means_standard_error_keeps_what_the_drops_of_a_recording_share():
+    values = [1.0, 2.0, 4.0]
+    scatter = np.std(values, ddof=1) / math.sqrt(3)
+    # drops 1 and 2 from one recording, 3 from another: the parts shared
+    # within a recording add, recordings add in quadrature
+    stat = Stat.of(values, [("a", 0.3), ("a", 0.3), ("b", 0.4)])
+    common = math.sqrt(0.6**2 + 0.4**2) / 3
+    assert stat.sem_shared == pytest.approx(common)
+    assert stat.sem == pytest.approx(math.hypot(scatter, common))
+    assert Stat.of(values).sem == pytest.approx(scatter)  # nothing shared
+
+
+def test_the_shared_part_of_a_drop_is_its_lag_term_scaled_to_the_pooled_standard_error():
+    r = DropResult(
+        {"e_effective_u_force_lag_j": 2e-3, "force_lag_std_s": 40e-6,
+         "force_lag_standard_error_s": 10e-6}, None,
+    )  # fmt: skip
+    assert shared_lag_part(r) == pytest.approx(0.5e-3)
+    r.figures["force_lag_standard_error_s"] = None  # lag not pooled
+    assert shared_lag_part(r) == 0.0

@@ -206,6 +206,31 @@ def test_noisy_setup_mean_within_1_percent_or_1_5_mJ(bench, setup, timing, seed)
     )
 
 
+@pytest.mark.campaign
+def test_noisy_composition_rows_are_within_3_5_of_their_stated_standard_errors(bench):
+    """Each setup mean of the test above against the composition row's
+    standard error (its scatter and the recording's shared lag), and their
+    RMS over every setup x encoder x campaign."""
+    ratios, beyond = [], []
+    for seed in MEAN_SEEDS:
+        for setup in NOISY:
+            for timing in TIMINGS:
+                setups = MASSLESS if setup in MASSLESS else FEET
+                _, out = bench.analysed(setups, timing, noisy=True, trials=MEAN_TRIALS, seed=seed)
+                (row,) = [r for r in out["composition"] if r["setup"] == setup]
+                scored = noisy_scored(bench, setup, timing, MEAN_TRIALS, seed)
+                counted = [s for s in scored if s.drop["samples_complete"] and s.drop["lifted_off"]]
+                assert row["e_effective_n"] == len(counted), row
+                truth = float(np.mean([s.truth.e_effective_j for s in counted]))
+                ratio = (row["e_effective_j"] - truth) / row["e_effective_sem_j"]
+                ratios.append(ratio)
+                if abs(ratio) > 3.5:
+                    beyond.append(f"{setup}-{timing}-seed{seed}: {ratio:+.2f}")
+    rms = math.sqrt(float(np.mean(np.square(ratios))))
+    assert not beyond, f"{beyond} (RMS {rms:.2f})"
+    assert 0.5 <= rms <= 1.4, f"RMS of error / standard error {rms:.2f} over {len(ratios)}"
+
+
 def all_noisy(bench: Bench) -> list[Scored]:
     return [s for setup in NOISY for timing in TIMINGS for s in noisy_scored(bench, setup, timing)]
 

@@ -292,6 +292,7 @@ def run(argv: Sequence[str] | None = None) -> int:
         [d.result for d in report.drops],
         spring_only=args.spring_only_setup,
         include_flagged=settings.include_flagged,
+        recordings=[f"{d.bag}{d.namespace}" for d in report.drops],
     )
     composition = [r.as_dict() for r in rows]
     out_errors = list(report.errors)

@@ -20,10 +20,15 @@ its drops:
 Drops whose samples were incomplete (lost, flagged unusable or out of order
 from the flight before touch-down to lift-off and the look-ahead) are left
 out unless told to take them in; each row lists them with the reason.
-Standard deviations are over trials (ddof = 1), and each mean's standard
-error is its std / sqrt(n) (None for a single trial: not known); a
-difference of independent means carries the root sum of squares of their
-standard deviations and of their standard errors. The spring-only setup's
+Standard deviations are over trials (ddof = 1). Each mean's standard error
+is its std / sqrt(n) with, in quadrature, the part its drops share: the
+drops of one recording took their force lag from one pool, so the pooled
+lag's standard error moves them alike and no number of trials averages it
+away (per drop, its ``e_effective_u_force_lag_j`` scaled by the pool's
+standard error over the lag's uncertainty; summed within a recording,
+recordings independent). None for a single trial: not known. A difference
+of independent means carries the root sum of squares of their standard
+deviations and of their standard errors. The spring-only setup's
 E_viscous is exactly 0 with std and standard error 0.
 
 Plain numpy, no ROS.
@@ -52,23 +57,46 @@ class Stat:
     std: float | None
     n: int
     sem: float | None = None
+    #: the part of ``sem`` the drops share (their recording's force lag)
+    sem_shared: float | None = None
 
     @staticmethod
-    def of(values: Sequence[float]) -> Stat:
+    def of(values: Sequence[float], shared: Sequence[tuple[str, float]] = ()) -> Stat:
+        """Of ``values``; ``shared``: per value, its recording and the part of
+        its error it shares with the other values of that recording (J)."""
         if not values:
             return Stat(None, None, 0)
         arr = np.asarray(values, dtype=np.float64)
         if len(arr) == 1:
             return Stat(float(arr[0]), 0.0, 1, None)
         std = float(arr.std(ddof=1))
-        return Stat(float(arr.mean()), std, len(arr), std / math.sqrt(len(arr)))
+        by_recording: dict[str, float] = {}
+        for recording, part in shared:
+            by_recording[recording] = by_recording.get(recording, 0.0) + part
+        common = math.sqrt(sum(p * p for p in by_recording.values())) / len(arr)
+        sem = math.hypot(std / math.sqrt(len(arr)), common)
+        return Stat(float(arr.mean()), std, len(arr), sem, common)
+
+
+def shared_lag_part(r: DropResult, figure: str = "e_effective_u_force_lag_j") -> float:
+    """The part of one drop's energy error its recording's other drops share:
+    the pooled force lag's standard error carried to the energy (0 when the
+    lag was not pooled)."""
+    u = r.figures.get(figure)
+    std = r.figures.get("force_lag_std_s")
+    se = r.figures.get("force_lag_standard_error_s")
+    if not u or not std or se is None or not (math.isfinite(std) and std > 0):
+        return 0.0
+    return float(u) * min(float(se) / float(std), 1.0)
 
 
 def _diff(a: Stat, b: Stat) -> Stat:
     if a.mean is None or b.mean is None:
         return Stat(None, None, 0)
     sem = None if a.sem is None or b.sem is None else math.hypot(a.sem, b.sem)
-    return Stat(a.mean - b.mean, math.hypot(a.std or 0.0, b.std or 0.0), min(a.n, b.n), sem)
+    shared = math.hypot(a.sem_shared or 0.0, b.sem_shared or 0.0) if sem is not None else None
+    std = math.hypot(a.std or 0.0, b.std or 0.0)
+    return Stat(a.mean - b.mean, std, min(a.n, b.n), sem, shared)
 
 
 def cut_loop(compression: np.ndarray, force: np.ndarray, c_star: float) -> float | None:
@@ -131,6 +159,7 @@ class SetupComposition:
             out[f"{name}_std_j"] = stat.std
             out[f"{name}_n"] = stat.n
             out[f"{name}_sem_j"] = stat.sem
+            out[f"{name}_sem_shared_j"] = stat.sem_shared
         out["c_star_m"] = self.c_star_m
         out["warnings"] = list(self.warnings)
         out["left_out_n"] = len(self.left_out)
@@ -143,11 +172,19 @@ def _key(result: DropResult) -> tuple[str, str]:
 
 
 def compose(
-    results: Iterable[DropResult], spring_only: str = SPRING_ONLY, include_flagged: bool = False
+    results: Iterable[DropResult],
+    spring_only: str = SPRING_ONLY,
+    include_flagged: bool = False,
+    recordings: Sequence[str] | None = None,
 ) -> list[SetupComposition]:
     """The composition table, one row per (setup, orifice), in first-seen order.
     Drops whose samples were incomplete are left out (each row says which
-    and why) unless ``include_flagged``."""
+    and why) unless ``include_flagged``. ``recordings``: each result's
+    recording (its bag), for the part of the standard errors a recording's
+    drops share (None: all from one recording)."""
+    results = list(results)
+    names = list(recordings) if recordings is not None else [""] * len(results)
+    recording_of = {id(r): name for r, name in zip(results, names, strict=True)}
     groups: dict[tuple[str, str], list[DropResult]] = {}
     left_out: dict[tuple[str, str], list[str]] = {}
     for r in results:
@@ -165,7 +202,10 @@ def compose(
         free = [r for r in drops if r.figures["mode"] == "free" and r.figures["lifted_off"]]
         slow = [r for r in drops if r.figures["mode"] == "slow" and r.loop is not None]
         warnings: list[str] = []
-        e_eff = Stat.of([r.figures["e_effective_j"] for r in free])
+        e_eff = Stat.of(
+            [r.figures["e_effective_j"] for r in free],
+            [(recording_of[id(r)], shared_lag_part(r)) for r in free],
+        )
         c_star = float(np.mean([r.figures["max_compression_m"] for r in free])) if free else None
         cuts: list[float] = []
         if c_star is not None:

@@ -66,6 +66,7 @@ FIGURE_KEYS = (
     "encoder_clock_phase_std_s",
     "force_lag_s",
     "force_lag_std_s",
+    "force_lag_standard_error_s",
     "force_lag_from",
     "force_lag_fit_s",
     "force_lag_fit_std_s",

@@ -95,6 +95,7 @@ RESOLUTIONS: dict[str, float] = {
     "touch_down_speed_mps": _SPEED_MPS,
     "lift_off_speed_mps": _SPEED_MPS,
     "force_lag_std_s": 1e-7,
+    "force_lag_standard_error_s": 1e-7,
     "encoder_internal_rate_hz": 1e-2,
     "encoder_internal_rate_std_hz": 1e-2,
     "encoder_clock_phase_s": 1e-7,

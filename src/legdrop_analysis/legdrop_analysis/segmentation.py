@@ -417,6 +417,9 @@ def _timing_figures(clock: ClockEstimate, lag: ForceLag) -> dict[str, object]:
         "encoder_clock_phase_std_s": plain_value(clock.time_std_s),
         "force_lag_s": float(lag.lag_s),
         "force_lag_std_s": plain_value(lag.std_s),
+        "force_lag_standard_error_s": (
+            plain_value(lag.pooled.standard_error_s) if lag.pooled else None
+        ),
         "force_lag_from": lag.source,
     }
     # (a contact the lag was not fitted on has all four None)
