@@ -30,6 +30,15 @@ MASSLESS = ("viscous", "coulomb", "spring_only")
 FEET = ("foot_viscous", "foot_spring_only")
 NOISY = (*MASSLESS, "foot_viscous")
 TRIALS = 3
+#: Free drops per setup behind a noisy setup mean. One noisy drop scatters
+#: by about 1.8 mJ from the force channel's noise alone (0.15 N RMS at 1 kHz
+#: over the loop: its `e_effective_u_force_noise_j`), so a mean of three
+#: trials has a standard error near 1.05 mJ whatever the analysis does, and
+#: within 1.5 mJ on three trials tests the noise draw, not the analysis.
+#: Sixteen bring it to about 0.5 mJ: the mean then tests the bias, on two
+#: campaigns (their own drops and noise).
+MEAN_TRIALS = 16
+MEAN_SEEDS = (7, 1)
 ENERGIES = ("e_effective_j", "e_loading_j", "e_return_j")
 
 
@@ -41,30 +50,37 @@ class Bench:
         self._campaigns: dict[tuple[str, ...], Campaign] = {}
         self._analysed: dict[tuple, dict] = {}
 
-    def campaign(self, setups: tuple[str, ...], slow: int = 0) -> Campaign:
-        key = (*setups, str(slow))
+    def campaign(self, setups: tuple[str, ...], trials: int = TRIALS, seed: int = 7) -> Campaign:
+        key = (*setups, str(trials), str(seed))
         if key not in self._campaigns:
             plan = Plan(
-                tuple(SETUPS[s] for s in setups), free_trials=TRIALS, slow_trials=slow, seed=7
+                tuple(SETUPS[s] for s in setups), free_trials=trials, slow_trials=0, seed=seed
             )
             self._campaigns[key] = build(plan)
         return self._campaigns[key]
 
-    def analysed(self, setups: tuple[str, ...], timing: str, *, noisy: bool, lag_s: float = 0.0):
+    def analysed(
+        self, setups: tuple[str, ...], timing: str, *, noisy: bool, lag_s: float = 0.0,
+        trials: int = TRIALS, seed: int = 7,
+    ):  # fmt: skip
         """(campaign, legdrop-analyze's JSON) of the setups' bag, recorded with these sensors."""
-        key = (setups, timing, noisy, lag_s)
+        key = (setups, timing, noisy, lag_s, trials, seed)
         if key not in self._analysed:
-            campaign = self.campaign(setups)
-            seed = 11 + list(TIMINGS).index(timing)  # each timing its own noise
-            recording = campaign.record(*sensors(timing, noisy=noisy, lag_s=lag_s), seed=seed)
-            name = f"{'-'.join(setups)}-{timing}-{'noisy' if noisy else 'clean'}-{lag_s}"
+            campaign = self.campaign(setups, trials, seed)
+            # each timing and campaign its own noise
+            noise_seed = 11 + list(TIMINGS).index(timing) + 100 * (seed != 7)
+            recording = campaign.record(*sensors(timing, noisy=noisy, lag_s=lag_s), seed=noise_seed)
+            name = f"{'-'.join(setups)}-{timing}-{'noisy' if noisy else 'clean'}-{lag_s}-{trials}"
+            name += f"-{seed}"
             storage = "sqlite3" if noisy else "mcap"
             bag = write_bag(self.folder / name, recording, storage=storage)
             self._analysed[key] = (campaign, analyze(bag))
         return self._analysed[key]
 
-    def scored(self, setups, timing, *, noisy, setup=None, lag_s=0.0) -> list[Scored]:
-        campaign, out = self.analysed(setups, timing, noisy=noisy, lag_s=lag_s)
+    def scored(self, setups, timing, *, noisy, setup=None, lag_s=0.0, trials=TRIALS, seed=7):
+        campaign, out = self.analysed(
+            setups, timing, noisy=noisy, lag_s=lag_s, trials=trials, seed=seed
+        )
         truths = [t for t in campaign.first_contacts() if setup in (None, t.setup)]
         return match(truths, out["drops"])
 
@@ -85,25 +101,16 @@ def xfail(reason: str):
 #: The checks the analysis does not meet today (with its defaults: the
 #: encoder's clock and the force lag found in the data), with the figures
 #: these tests measured: each trial's error of E_effective, or the setup's
-#: mean error. With the foot
-#: ringing on its sole in noise the lag's fits scatter (the drops say the
-#: lag is poorly determined), and the 1 kHz force does not resolve its
-#: impact pulse. The noisy viscous means: the pooled lag of three short
-#: recordings moves all their drops alike (each within 3.5 of its stated
-#: uncertainty), the mean a little past 1.5 mJ.
+#: mean error. Two noisy means of the second campaign (sixteen trials
+#: each) end a little past their limit, every trial of them on the same
+#: side (the recording's pooled lag moves its drops alike).
 NOT_MET = {
-    "foot[foot_viscous]": (
-        "drift: trial 3 -9.29 mJ of 184.5 mJ against 2 x 4.54 mJ (the foot's pulse at 1 kHz"
+    "foot[foot_viscous-drift]": (
+        "trial 3 -9.29 mJ of 184.5 mJ against 2 x 4.54 mJ (the foot's pulse at 1 kHz"
         " and the lag fits it moves; the clock in that contact within 5 us)"
     ),
-    "noisy[coulomb-fast8]": "mean -2.44 mJ of 174 mJ",
-    "noisy[spring_only-fast8]": "mean -1.93 mJ of 0 mJ",
-    "noisy[viscous-no_hold]": "mean -1.77 mJ of 152 mJ (trials +1.88, -5.14, -2.06 mJ)",
-    "noisy[viscous-fast8]": "mean -1.78 mJ of 152 mJ (trials -2.89, -1.06, -1.39 mJ)",
-    "noisy[viscous-slow8]": (
-        "mean +2.32 mJ of 152 mJ: trial 2's touch-down 277 us early (the onset fit's; its"
-        " stated uncertainty holds it, error +2.91 of 5.03 mJ)"
-    ),
+    "mean[viscous-no_hold-seed1]": "mean -1.55 mJ of 153.4 mJ (limit 1.53 mJ)",
+    "mean[spring_only-10.4kHz-seed1]": "mean -1.61 mJ of 0 mJ (limit 1.5 mJ)",
 }
 
 
@@ -151,18 +158,31 @@ def test_noise_free_first_contacts_within_1_percent_or_1_5_mJ_with_lagging_force
 COVERAGE = 2.0
 
 
-@pytest.mark.parametrize("foot", [case("foot", foot, id=foot) for foot in FEET])
-def test_noise_free_foot_on_its_sole_within_its_stated_uncertainty(bench, foot):
-    ratios = []
-    for timing in TIMINGS:
-        scored = bench.scored(FEET, timing, noisy=False, setup=foot)
-        assert len(scored) == TRIALS
-        for s in scored:
-            assert s.uncertainty_j, f"no {UNCERTAINTY} ({timing}: {report(scored)})"
-            assert abs(s.error_j) <= COVERAGE * s.uncertainty_j, (
-                timing, s.describe(), s.uncertainty_j,
-            )  # fmt: skip
-            ratios.append(s.error_j / s.uncertainty_j)
+FOOT_CASES = [
+    case("foot", foot, timing, id=f"{foot}-{timing}") for foot in FEET for timing in TIMINGS
+]
+
+
+@pytest.mark.parametrize(("foot", "timing"), FOOT_CASES)
+def test_noise_free_foot_on_its_sole_within_its_stated_uncertainty(bench, foot, timing):
+    scored = bench.scored(FEET, timing, noisy=False, setup=foot)
+    assert len(scored) == TRIALS
+    for s in scored:
+        assert s.uncertainty_j, f"no {UNCERTAINTY} ({timing}: {report(scored)})"
+        assert abs(s.error_j) <= COVERAGE * s.uncertainty_j, (
+            timing, s.describe(), s.uncertainty_j,
+        )  # fmt: skip
+
+
+@pytest.mark.parametrize("foot", FEET)
+def test_noise_free_foot_error_over_uncertainty_has_an_rms_of_at_most_1_4(bench, foot):
+    ratios = [
+        s.error_j / s.uncertainty_j
+        for timing in TIMINGS
+        for s in bench.scored(FEET, timing, noisy=False, setup=foot)
+        if s.uncertainty_j
+    ]
+    assert len(ratios) == TRIALS * len(TIMINGS), f"{len(ratios)} drops with an uncertainty"
     rms = math.sqrt(float(np.mean(np.square(ratios))))
     assert rms <= 1.4, f"RMS of error / uncertainty {rms:.2f} over {len(ratios)} drops"
 
@@ -170,26 +190,57 @@ def test_noise_free_foot_on_its_sole_within_its_stated_uncertainty(bench, foot):
 # ----------------------------------------------------------------- noisy
 
 
-NOISY_CASES = [
-    case("noisy", setup, timing, id=f"{setup}-{timing}") for setup in NOISY for timing in TIMINGS
+def noisy_scored(
+    bench: Bench, setup: str, timing: str, trials: int = TRIALS, seed: int = 7
+) -> list[Scored]:
+    setups = MASSLESS if setup in MASSLESS else FEET
+    return bench.scored(setups, timing, noisy=True, setup=setup, trials=trials, seed=seed)
+
+
+NOISY_MEAN_CASES = [
+    case("mean", setup, timing, seed, id=f"{setup}-{timing}-seed{seed}")
+    for seed in MEAN_SEEDS
+    for setup in NOISY
+    for timing in TIMINGS
 ]
 
 
-def noisy_scored(bench: Bench, setup: str, timing: str) -> list[Scored]:
-    setups = MASSLESS if setup in MASSLESS else FEET
-    return bench.scored(setups, timing, noisy=True, setup=setup)
-
-
-@pytest.mark.parametrize(("setup", "timing"), NOISY_CASES)
-def test_noisy_setup_mean_within_1_percent_or_1_5_mJ(bench, setup, timing):
-    scored = noisy_scored(bench, setup, timing)
+@pytest.mark.campaign
+@pytest.mark.parametrize(("setup", "timing", "seed"), NOISY_MEAN_CASES)
+def test_noisy_setup_mean_within_1_percent_or_1_5_mJ(bench, setup, timing, seed):
+    scored = noisy_scored(bench, setup, timing, MEAN_TRIALS, seed)
     errors = [s.error_j for s in scored]
-    assert len(errors) == TRIALS and None not in errors, report(scored)
+    assert len(errors) == MEAN_TRIALS and None not in errors, report(scored)
     truth = float(np.mean([s.truth.e_effective_j for s in scored]))
     mean_error = float(np.mean(errors))
     assert abs(mean_error) <= max(0.01 * abs(truth), 1.5e-3), (
         f"mean error {mean_error * 1e3:+.2f} mJ of {truth * 1e3:.1f} mJ: {report(scored)}"
     )
+
+
+@pytest.mark.campaign
+def test_noisy_composition_rows_are_within_3_5_of_their_stated_standard_errors(bench):
+    """Each setup mean of the test above against the composition row's
+    standard error (its scatter and the recording's shared lag), and their
+    RMS over every setup x encoder x campaign."""
+    ratios, beyond = [], []
+    for seed in MEAN_SEEDS:
+        for setup in NOISY:
+            for timing in TIMINGS:
+                setups = MASSLESS if setup in MASSLESS else FEET
+                _, out = bench.analysed(setups, timing, noisy=True, trials=MEAN_TRIALS, seed=seed)
+                (row,) = [r for r in out["composition"] if r["setup"] == setup]
+                scored = noisy_scored(bench, setup, timing, MEAN_TRIALS, seed)
+                counted = [s for s in scored if s.drop["samples_complete"] and s.drop["lifted_off"]]
+                assert row["e_effective_n"] == len(counted), row
+                truth = float(np.mean([s.truth.e_effective_j for s in counted]))
+                ratio = (row["e_effective_j"] - truth) / row["e_effective_sem_j"]
+                ratios.append(ratio)
+                if abs(ratio) > 3.5:
+                    beyond.append(f"{setup}-{timing}-seed{seed}: {ratio:+.2f}")
+    rms = math.sqrt(float(np.mean(np.square(ratios))))
+    assert not beyond, f"{beyond} (RMS {rms:.2f})"
+    assert 0.5 <= rms <= 1.4, f"RMS of error / standard error {rms:.2f} over {len(ratios)}"
 
 
 def all_noisy(bench: Bench) -> list[Scored]:
