@@ -95,6 +95,19 @@ class ClockEstimate:
             self.phase_std_s if math.isfinite(self.phase_std_s) else self.period_s / math.sqrt(12)
         )
 
+    def sure(self, t: np.ndarray, sigmas: float) -> np.ndarray:
+        """Which reads at ``t`` return the sample ``sample_times`` gives
+        them whatever the clock within ``sigmas`` of its phase's standard
+        uncertainty: a read closer than that to an internal sample instant
+        may return the one before or after (its time then a whole period
+        off). All True without a hold or a phase."""
+        t = np.asarray(t, dtype=np.float64)
+        if not self.hold or not math.isfinite(self.phase_s):
+            return np.ones(len(t), dtype=bool)
+        m = sigmas * self.time_std_s
+        at = self.sample_times(t)
+        return (self.sample_times(t - m) == at) & (self.sample_times(t + m) == at)
+
     def sample_times(self, t: np.ndarray) -> np.ndarray:
         """The times the positions read at ``t`` were sampled."""
         t = np.asarray(t, dtype=np.float64)
