@@ -104,15 +104,16 @@ def across_contact(
             )),
         )  # fmt: skip
     # The flight after's phase corrects the prediction as far as the clock
-    # may have moved against how well that phase is read (a steady clock
-    # tracked over many flights is not pulled by one short flight), the
-    # correction taken as a constant drift; the flight after is then read
-    # again at the rate that gives there.
-    gain = moved2 / (moved2 + (rate_b * after.phase_std_s) ** 2) if moved2 > 0 else 0.0
+    # may have moved against how well the two phases are read (a steady
+    # clock tracked over many flights is not pulled by one short flight),
+    # the correction taken as a constant drift; the flight after is then
+    # read again at the rate that gives there, and the correction made
+    # anew from the prediction (the gain is not applied on itself).
+    gain = moved2 / (moved2 + phases2) if moved2 > 0 else 0.0
     drift = drift_b
     for step in range(3):
-        miss = count - float(cycles(after.phase_s, theta_b, rate_b, drift))
-        drift = drift + 2.0 * gain * miss / (span * span)
+        predicted = float(cycles(after.phase_s, theta_b, rate_b, drift_b))
+        drift = drift_b + 2.0 * gain * (round(predicted) - predicted) / (span * span)
         if step == 2:
             break
         again = _read_after(replace(before, drift_hz_per_s=drift), t, y, settings)
@@ -120,17 +121,16 @@ def across_contact(
             break
         after = again
         span = after.phase_s - theta_b
-    # inside, the phase is pinned at both ends as far as the gain goes; a
-    # rate off by its uncertainty bends the lattice by at most a quarter of
-    # it times the span
+    # What is left of the prediction's uncertainty at the flight after
+    # (periods; the smaller of the two, combined), pinned at touch-down to
+    # the clock before; a rate off by its uncertainty bends the lattice
+    # inside by at most a quarter of it times the span.
+    left = math.sqrt(moved2 * phases2 / (moved2 + phases2)) if moved2 > 0 else 0.0
     phase_std = math.hypot(
-        max(before.phase_std_s, gain * after.phase_std_s),
+        max(before.phase_std_s, left / rate_b),
         0.25 * gain * before.rate_std_hz * span / rate_b,
     )
-    drift_std = math.hypot(
-        (1.0 - gain) * before.drift_std_hz_per_s,
-        2.0 * gain * rate_b * math.hypot(before.phase_std_s, after.phase_std_s) / span**2,
-    )
+    drift_std = 2.0 * left / span**2 if moved2 > 0 else before.drift_std_hz_per_s
     return replace(
         before, phase_std_s=phase_std, drift_hz_per_s=drift, drift_std_hz_per_s=drift_std,
         source=f"{before.source}, across the contact", warning=_unslipped(before.warning),
