@@ -1,6 +1,7 @@
 """The encoder's clock across a contact and the tracker's drift, on a
 sample-and-hold clock written here (its rate, phase and constant drift
-known) read at 8 kHz over analytic flight parabolas."""
+known) read at 8 kHz over analytic flight parabolas, and what a short
+stretch says of its rate."""
 
 from __future__ import annotations
 
@@ -234,3 +235,19 @@ def test_reads_near_an_internal_sample_instant_are_not_sure():
     assert clock.sure(t, 2.0).tolist() == [False, False, True, True, True, False, False, False]
     plain = ClockEstimate(False, 0.0, 0.0, math.nan, math.nan, "none")
     assert plain.sure(t, 2.0).all()
+
+
+def test_a_short_stretch_states_a_rate_uncertainty_that_holds_the_true_rate():
+    # 25 ms of fall (the shortest flight read whole): the lattices that
+    # assign its reads alike reach further than 1e-4 of the period; each
+    # true rate lies within the uniform spread's bound of sqrt(3) stated
+    # standard uncertainties
+    for i in range(12):
+        rate = 10.4e3 * (0.95 + 0.01 * i)
+        clock = HoldClock(rate, 0.0, t0=1e-6 * (7 + 13 * i))
+        t, y, _ = reads(clock, T_TD - 0.025, T_TD, motion, seed=i)
+        seg = measure_clock(t, y, settings=SETTINGS)
+        assert seg.hold is True, seg.reason
+        assert abs(seg.rate_hz - rate) <= math.sqrt(3) * seg.rate_std_hz, (
+            rate, seg.rate_hz, seg.rate_std_hz,
+        )  # fmt: skip

@@ -436,8 +436,11 @@ def _consistent(
     return np.abs(r) <= 6.0 * max(sigma, 1e-9)
 
 
-#: how far (relative) the period is searched around a lattice's
+#: how far (relative) the period is searched around a lattice's, first;
+#: a region reaching that far is searched ten times as far, up to the last
+#: (the periods it allows are then stated whole, not clipped at the search)
 RATE_SEARCH = 1e-4
+RATE_SEARCH_MAX = 1e-2
 
 
 @dataclass(frozen=True)
@@ -451,20 +454,36 @@ class _Region:
     phase_std: float
     period_std: float
     phase_width: float
+    clipped: bool = False  # the periods allowed reach the search's edge
 
 
 def _feasible(x: np.ndarray, phase: float, period: float, *, fixed: bool) -> _Region | None:
+    """The region of :func:`_feasible_within`, searched as far as it reaches
+    (a short stretch allows periods further off than ``RATE_SEARCH``; its
+    rate's uncertainty would be stated too small if clipped there)."""
+    search = RATE_SEARCH
+    while True:
+        region = _feasible_within(x, phase, period, fixed=fixed, search=search)
+        if region is None or fixed or not region.clipped or search >= RATE_SEARCH_MAX:
+            return region
+        search = min(10 * search, RATE_SEARCH_MAX)
+
+
+def _feasible_within(
+    x: np.ndarray, phase: float, period: float, *, fixed: bool, search: float
+) -> _Region | None:
     """The lattices ``phase' + k period'`` under which each read at ``x``
     still returns the sample ``assign`` gives it with (phase, period):
     phase' + k_i period' <= x_i < phase' + (k_i + 1) period', with k counted
     from the last read's sample. For a period p the phases allowed are an
     interval [L(p), U(p)]; its width is concave in p, so the periods allowed
-    are an interval too. The stamps' float resolution is allowed as slack;
-    None when no lattice fits (the assignment is inconsistent)."""
+    are an interval too, searched within ``search`` (relative) of
+    ``period``. The stamps' float resolution is allowed as slack; None when
+    no lattice fits (the assignment is inconsistent)."""
     anchor = float(assign(x[-1:], phase, period)[0])
     k = np.floor((x - anchor) / period + 1e-9)
     slack = 2.5e-7  # the resolution of a float stamp near 2e9 s
-    span = RATE_SEARCH * period * float(np.abs(k).max())  # how far an age can move
+    span = search * period * float(np.abs(k).max())  # how far an age can move
     ages = x - (anchor + k * period)
     near = (ages <= ages.min() + 2 * span + 1e-6) | (ages >= ages.max() - 2 * span - 1e-6)
     x, k = x[near], k[near]  # only the youngest and oldest reads can bind
@@ -482,7 +501,7 @@ def _feasible(x: np.ndarray, phase: float, period: float, *, fixed: bool) -> _Re
             return None
         return _Region(0.5 * (lo + hi), period, (hi - lo) / math.sqrt(12), 0.0, hi - lo)
     # the widest point, by golden-section search on the concave width
-    p_min, p_max = period * (1 - RATE_SEARCH), period * (1 + RATE_SEARCH)
+    p_min, p_max = period * (1 - search), period * (1 + search)
     a, b = p_min, p_max
     g = (math.sqrt(5) - 1) / 2
     c, d = b - g * (b - a), a + g * (b - a)
@@ -524,6 +543,7 @@ def _feasible(x: np.ndarray, phase: float, period: float, *, fixed: bool) -> _Re
         phase_std=(phase_hi - phase_lo) / math.sqrt(12),
         period_std=(p_hi - p_lo) / math.sqrt(12),
         phase_width=phase_hi - phase_lo,
+        clipped=width(p_min) >= 0 or width(p_max) >= 0,
     )
 
 
