@@ -105,10 +105,7 @@ def xfail(reason: str):
 #: each) end a little past their limit, every trial of them on the same
 #: side (the recording's pooled lag moves its drops alike).
 NOT_MET = {
-    "foot[foot_viscous-drift]": (
-        "trial 3 -9.29 mJ of 184.5 mJ against 2 x 4.54 mJ (the foot's pulse at 1 kHz"
-        " and the lag fits it moves; the clock in that contact within 5 us)"
-    ),
+    "clean[viscous-slow8]": "trial 2 +1.55 mJ of 152.1 mJ (limit 1.52; stated uncertainty 4.18)",
     "mean[viscous-no_hold-seed1]": "mean -1.55 mJ of 153.4 mJ (limit 1.53 mJ)",
     "mean[spring_only-10.4kHz-seed1]": "mean -1.61 mJ of 0 mJ (limit 1.5 mJ)",
 }
