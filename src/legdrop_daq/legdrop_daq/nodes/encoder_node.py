@@ -43,29 +43,22 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from legdrop_daq.contract import (
     BATCH_PERIOD_S,
-    BATCH_QOS,
-    DASHBOARD_QOS,
-    DIAGNOSTICS_QOS,
-    DIAGNOSTICS_TOPIC,
     ENCODER,
     ENCODER_JOINT_STATE_TOPIC,
     SLIDER_JOINT,
     STAMP,
     VALUE,
     diagnostics_status_name,
-    rclpy_qos,
 )
 from legdrop_daq.encoder import as5311
 from legdrop_daq.encoder.backends import BACKENDS, BackendConfig, EncoderHardwareError
 from legdrop_daq.encoder.emulator import SineMotion, TrajectoryMotion
 from legdrop_daq.encoder.sampler import SLOT_DTYPE, Sampler, SamplerConfig
 from legdrop_daq.encoder.stream import ClockMap, EncoderPipeline
-from legdrop_daq.nodes.cdr import rclpy_batches
 from legdrop_daq.nodes.main import run_node
 from legdrop_daq.nodes.params import (
     check_float,
@@ -75,6 +68,7 @@ from legdrop_daq.nodes.params import (
     declare_string,
     warn_unknown_parameters,
 )
+from legdrop_daq.nodes.sensor_streams import sensor_streams
 
 #: Batches one drain publishes at most; a backlog goes out over several drains
 #: (three per batch period: twice real time). Bursts of ten per drain lost
@@ -233,16 +227,9 @@ class EncoderNode(Node):
         self.finished = Future()
 
         # batches published as their CDR bytes, built without a message object
-        self._cdr = rclpy_batches(ENCODER)
-        self._batches = self.create_publisher(
-            Float64MultiArray, ENCODER.topic, rclpy_qos(BATCH_QOS)
-        )
-        self._joint_state = self.create_publisher(
-            JointState, ENCODER_JOINT_STATE_TOPIC, rclpy_qos(DASHBOARD_QOS)
-        )
-        self._diagnostics = self.create_publisher(
-            DiagnosticArray, DIAGNOSTICS_TOPIC, rclpy_qos(DIAGNOSTICS_QOS)
-        )
+        streams = sensor_streams(self, ENCODER, JointState, ENCODER_JOINT_STATE_TOPIC)
+        self._cdr, self._batches = streams.cdr, streams.batches
+        self._joint_state, self._diagnostics = streams.dashboard, streams.diagnostics
         self.create_service(Trigger, "~/zero", self._zero)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.create_timer(batch_period_s, self._drain)

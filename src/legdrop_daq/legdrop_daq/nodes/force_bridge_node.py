@@ -41,26 +41,19 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
-from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from legdrop_daq.contract import (
     BATCH_PERIOD_S,
-    BATCH_QOS,
-    DASHBOARD_QOS,
-    DIAGNOSTICS_QOS,
-    DIAGNOSTICS_TOPIC,
     FORCE,
     FORCE_WRENCH_TOPIC,
     diagnostics_status_name,
-    rclpy_qos,
 )
 from legdrop_daq.force.bridge import ForceBridge, Tare
 from legdrop_daq.force.calibration import UNO_DEFAULT_REFERENCE_V, ForceCalibration
 from legdrop_daq.force.peaks import Peak, PeakKeeper
 from legdrop_daq.force.protocol import BAUD
 from legdrop_daq.force.serial_link import LinkState, SerialLink, pyserial_opener
-from legdrop_daq.nodes.cdr import rclpy_batches
 from legdrop_daq.nodes.main import run_node
 from legdrop_daq.nodes.params import (
     check_float,
@@ -70,6 +63,7 @@ from legdrop_daq.nodes.params import (
     declare_string,
     warn_unknown_parameters,
 )
+from legdrop_daq.nodes.sensor_streams import sensor_streams
 
 _CALIBRATION = ("newtons_per_volt", "zero_n", "adc_reference_v")
 _DIAGNOSTICS_PERIOD_S = 1.0
@@ -166,16 +160,9 @@ class ForceBridgeNode(Node):
         self.finished = Future()
 
         # batches published as their CDR bytes, built without a message object
-        self._cdr = rclpy_batches(FORCE)
-        self._samples_pub = self.create_publisher(
-            Float64MultiArray, FORCE.topic, rclpy_qos(BATCH_QOS)
-        )
-        self._wrench_pub = self.create_publisher(
-            WrenchStamped, FORCE_WRENCH_TOPIC, rclpy_qos(DASHBOARD_QOS)
-        )
-        self._diagnostics_pub = self.create_publisher(
-            DiagnosticArray, DIAGNOSTICS_TOPIC, rclpy_qos(DIAGNOSTICS_QOS)
-        )
+        streams = sensor_streams(self, FORCE, WrenchStamped, FORCE_WRENCH_TOPIC)
+        self._cdr, self._samples_pub = streams.cdr, streams.batches
+        self._wrench_pub, self._diagnostics_pub = streams.dashboard, streams.diagnostics
         self.create_service(Trigger, "~/tare", self._on_tare)
         self.add_on_set_parameters_callback(self._check_change)
         self.add_post_set_parameters_callback(self._apply_change)
