@@ -107,7 +107,10 @@ def run_session(tmp: Path, trials: int, campaigns: list[tuple[str, str]] = CAMPA
             key = (setup, mode)
             for stream in (ENCODER, FORCE):
                 out.health[(*key, stream.name)] = StreamHealth(stream)
-            config = EmulatedBenchConfig(setup=setup, mode=mode, trials=trials, seed=seed)
+            # (a lead of 20 s: on a busy machine the nodes take over 6 s to come up)
+            config = EmulatedBenchConfig(
+                setup=setup, mode=mode, trials=trials, seed=seed, lead_s=20.0
+            )
             workdir = tmp / f"{setup}-{mode}"
             workdir.mkdir()
             bench = EmulatedBench(config, workdir=workdir)
