@@ -22,6 +22,7 @@ from analytic_drops import Leg, Sensors, drop_sequence, feed, sample
 from legdrop_analysis.alignment import LagFitSettings
 from legdrop_analysis.composition import Stat, compose
 from legdrop_analysis.filters import moving_average
+from legdrop_analysis.loop_energies import LoopEnergies
 from legdrop_analysis.loop_weights import loop_weights, moving_average_transpose
 from legdrop_analysis.segmentation import AnalysisSettings, DropAnalyser
 from legdrop_analysis.touch_down import locate_onset, onset_time_std
@@ -46,6 +47,31 @@ def contact_arrays(seed: int = 1):
     inside = (tf > 0) & (tf < 0.07)
     ff = np.where(inside, 40 * np.sin(np.pi * np.clip(tf, 0, 0.07) / 0.07) + 5, 0.0)
     return te, ye, tf, ff + rng.normal(0.0, 0.1, len(tf))
+
+
+@pytest.mark.parametrize(("lifted", "f_td"), [(True, None), (True, 0.0), (False, None)])
+def test_loop_energies_are_the_loops_own_for_moved_ends_and_stamps(lifted, f_td):
+    """The uncertainty's finite differences: LoopEnergies gives compute_work_loop's
+    energies to the bit, with touch-down, the end and either stream's stamps
+    moved (by steps that move samples across the ends too), at epoch stamps."""
+    te, ye, tf, ff = contact_arrays()
+    te, tf = te + 1.7e9, tf + 1.7e9
+    fixed = dict(lifted_off=lifted, encoder_span=9, force_span=3, force_touch_down=f_td)
+    fast = LoopEnergies(ye, ff, te=te, tf=tf, **fixed)
+    for h in (0.0, 2e-6, -2e-6, 1e-4, -3e-4):
+        for te_, tf_, t_td, t_end in (
+            (te, tf, 1.7e9 + 1e-5 + h, 1.7e9 + 0.0698),
+            (te, tf, 1.7e9 + 1e-5, 1.7e9 + 0.0698 + h),
+            (te + h, tf, 1.7e9 + 1e-5, 1.7e9 + 0.0698),
+            (te, tf - h, 1.7e9 + 1e-5 - h, 1.7e9 + 0.0698 - h),
+        ):
+            loop = compute_work_loop(
+                te_, ye, tf_, ff, t_touch_down=t_td, y_touch_down=0.3, t_end=t_end, **fixed
+            )
+            end = loop.e_effective_j if lifted else loop.e_loading_j
+            got = fast(te_, tf_, t_td, 0.3, t_end)
+            assert got.tolist() == [loop.e_loading_j, end]
+    assert np.isnan(fast(te, tf, 1.7e9 + 0.05, 0.3, 1.7e9 + 0.04)).all()  # ends before it starts
 
 
 @pytest.mark.parametrize(

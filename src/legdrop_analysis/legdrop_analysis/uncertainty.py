@@ -50,10 +50,11 @@ from legdrop_analysis.contact_analysis import (
     locate_touch_down,
 )
 from legdrop_analysis.drop_result import UncertaintyInputs
+from legdrop_analysis.loop_energies import LoopEnergies
 from legdrop_analysis.loop_weights import LoopWeights, loop_weights
 from legdrop_analysis.settings import AnalysisSettings
 from legdrop_analysis.touch_down import OnsetError, locate_onset, onset_time_std
-from legdrop_analysis.work_loop import WorkLoop, WorkLoopError, compute_work_loop
+from legdrop_analysis.work_loop import WorkLoop
 
 #: The parts of the uncertainty, in the order the figures list them.
 SOURCES = (
@@ -226,22 +227,17 @@ def contact_uncertainty(
     Past 80 lines because it is a list of sources, each a few lines: its sensitivity
     found on this contact, times its standard uncertainty."""
 
+    loop_at = LoopEnergies(
+        w.ye, w.ff, te=w.te, tf=w.tf, lifted_off=lifted, encoder_span=s.encoder_span,
+        force_span=s.force_span, force_touch_down=td.force_start,
+    )  # fmt: skip
+
     def energies(**change: object) -> np.ndarray:
         args = {
-            "te": w.te, "ff": w.ff, "tf": w.tf, "t_td": td.t, "y_td": td.y, "t_end": t_end,
+            "te": w.te, "tf": w.tf, "t_td": td.t, "y_td": td.y, "t_end": t_end,
         }  # fmt: skip
         args.update(change)
-        try:
-            lp = compute_work_loop(
-                args["te"], w.ye, args["tf"], args["ff"],
-                t_touch_down=args["t_td"], y_touch_down=args["y_td"], t_end=args["t_end"],
-                lifted_off=lifted, encoder_span=s.encoder_span, force_span=s.force_span,
-                force_touch_down=td.force_start,
-            )  # fmt: skip
-        except WorkLoopError:
-            return np.full(2, np.nan)
-        end = lp.e_effective_j if lp.e_effective_j is not None else lp.e_loading_j
-        return np.array([lp.e_loading_j, end])
+        return loop_at(args["te"], args["tf"], args["t_td"], args["y_td"], args["t_end"])
 
     weights = loop_weights(
         w.te, w.ye, w.tf, w.ff, t_touch_down=td.t, y_touch_down=td.y, t_end=t_end,
