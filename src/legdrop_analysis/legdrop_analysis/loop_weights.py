@@ -58,9 +58,7 @@ def moving_average_transpose(w: np.ndarray, span: int) -> np.ndarray:
     k = np.arange(n)
     h = np.minimum(np.minimum(k, n - 1 - k), half)
     share = w / (2 * h + 1)
-    d = np.zeros(n + 1)
-    np.add.at(d, k - h, share)
-    np.add.at(d, k + h + 1, -share)
+    d = np.bincount(k - h, share, minlength=n + 1) - np.bincount(k + h + 1, share, minlength=n + 1)
     return np.cumsum(d)[:n]
 
 
@@ -69,9 +67,11 @@ def _interp_transpose(t: np.ndarray, knots: np.ndarray, w: np.ndarray) -> np.nda
     j = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(knots) - 2)
     span = knots[j + 1] - knots[j]
     frac = np.where(span > 0, (t - knots[j]) / np.where(span > 0, span, 1.0), 0.0)
-    out = np.zeros((len(knots), *w.shape[1:]))
-    np.add.at(out, j, w * (1.0 - frac)[:, None])
-    np.add.at(out, j + 1, w * frac[:, None])
+    n = len(knots)
+    out = np.empty((n, *w.shape[1:]))
+    for col in range(w.shape[1]):
+        out[:, col] = np.bincount(j, w[:, col] * (1.0 - frac), minlength=n)
+        out[:, col] += np.bincount(j + 1, w[:, col] * frac, minlength=n)
     return out
 
 
@@ -79,8 +79,9 @@ def _line_at(x: np.ndarray) -> np.ndarray:
     """Weights of the least-squares line's value at x = 0 on the points' values."""
     if len(x) == 1:
         return np.ones(1)
-    a = np.column_stack((x, np.ones_like(x)))
-    return np.linalg.pinv(a)[1]
+    # intercept = sum_i (Sxx - Sx x_i) y_i / (n Sxx - Sx^2)
+    sx, sxx = float(x.sum()), float(x @ x)
+    return (sxx - sx * x) / (len(x) * sxx - sx * sx)
 
 
 def _prefix_weights(c: np.ndarray, f: np.ndarray, stop: int) -> tuple[np.ndarray, np.ndarray]:
