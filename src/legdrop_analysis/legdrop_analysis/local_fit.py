@@ -85,10 +85,20 @@ def acceleration_grid(
     idx = np.minimum(idx, n - 1)
     u = (t[idx] - centre[:, None]) / h
     w = np.where(inside, (1.0 - u * u) ** 2, 0.0)
-    powers = u[..., None] ** np.arange(degree + 1)  # (grid, width, degree + 1)
-    wp = powers * w[..., None]
-    ata = np.einsum("gki,gkj->gij", wp, powers)
-    aty = np.einsum("gki,gk->gi", wp, y[idx] - y[lo][:, None])
+    # The normal equations from the weighted moments sum w u^p (p <= 2 degree)
+    # and sum w u^p dy (p <= degree): each a sum over the window, no
+    # (grid, width, degree + 1) products.
+    dy = y[idx] - y[lo][:, None]
+    moments = np.empty((count, 2 * degree + 1))
+    aty = np.empty((count, degree + 1))
+    wu = w
+    for p in range(2 * degree + 1):
+        if p:
+            wu = wu * u
+        moments[:, p] = wu.sum(axis=1)
+        if p <= degree:
+            aty[:, p] = np.einsum("gk,gk->g", wu, dy)
+    ata = moments[:, np.add.outer(np.arange(degree + 1), np.arange(degree + 1))]
     # Known where both halves of the window hold samples, the window's
     # weight is at least half that of evenly spread samples, and no gap
     # inside it is longer than max_gap_s.
@@ -96,8 +106,8 @@ def acceleration_grid(
     gap_count = np.concatenate(([0], np.cumsum(gaps)))
     has_gap = gap_count[np.maximum(hi - 1, lo)] - gap_count[lo] > 0
     expected = (16.0 / 15.0) * h / spacing
-    left = np.where(inside & (u < 0), w, 0.0).sum(axis=1)
-    right = np.where(inside & (u > 0), w, 0.0).sum(axis=1)
+    left = np.where(u < 0, w, 0.0).sum(axis=1)  # (w is 0 outside the window)
+    right = np.where(u > 0, w, 0.0).sum(axis=1)
     ok = (~has_gap) & (left >= 0.25 * expected) & (right >= 0.25 * expected)
     acc = np.full(count, np.nan)
     if ok.any():
