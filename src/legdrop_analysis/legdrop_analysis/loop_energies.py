@@ -19,7 +19,7 @@ import numpy as np
 
 from legdrop_analysis.filters import moving_average
 from legdrop_analysis.touch_down import extrapolate_start
-from legdrop_analysis.work_loop import WorkLoopError, compute_work_loop
+from legdrop_analysis.work_loop import WorkLoopError, compute_work_loop, merged_knots
 
 
 def _increasing(t: np.ndarray) -> bool:
@@ -123,12 +123,7 @@ class LoopEnergies:
         cv = np.concatenate(([0.0], ce, [c_end]))
         ft = np.concatenate(([t_td], tf, [t_end]))
         fv = np.concatenate(([f_td], fs, [f_end]))
-        # np.union1d's result: the sorted distinct stamps of both
-        t = np.concatenate((ct, ft))
-        t.sort()
-        t = t[np.concatenate(([True], t[1:] != t[:-1]))]
-        c = np.interp(t, ct, cv)
-        f = np.interp(t, ft, fv)
+        _, c, f = merged_knots(ct, cv, ft, fv)
         # integrate_f_dc's cumulative sum, read at mid-stance and at the end
         work = np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(c))
         k_ms = int(np.argmax(c))

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from legdrop_analysis.work_loop import merged_knots
+
 
 @dataclass(frozen=True)
 class LoopWeights:
@@ -145,9 +147,7 @@ def loop_weights(
     cv = np.concatenate(([0.0], ce, [c_end]))
     ft = np.concatenate(([t_touch_down], tf, [t_end]))
     fv = np.concatenate(([f_td], fs, [f_end]))
-    t = np.union1d(ct, ft)
-    c = np.interp(t, ct, cv)
-    f = np.interp(t, ft, fv)
+    t, c, f = merged_knots(ct, cv, ft, fv)
     k_ms = int(np.argmax(c))
     wf = np.zeros((len(t), 2))
     wc = np.zeros((len(t), 2))

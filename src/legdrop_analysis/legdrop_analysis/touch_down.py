@@ -99,11 +99,12 @@ def _fit_grid(
     u = np.clip(tau[None, :] - grid[:, None], 0.0, None)  # (G, n)
     c2 = 0.5 * u * u
     c3 = c2 * u / 3.0
-    c2 -= (c2 @ q) @ q.T
-    c3 -= (c3 @ q) @ q.T
-    s22 = np.einsum("gn,gn->g", c2, c2)
-    s23 = np.einsum("gn,gn->g", c2, c3)
-    s33 = np.einsum("gn,gn->g", c3, c3)
+    # the products of the columns made orthogonal to the flight, without
+    # making them: x' y' = x y - (q^T x) (q^T y); r0 is orthogonal already
+    p2, p3 = c2 @ q, c3 @ q
+    s22 = np.einsum("gn,gn->g", c2, c2) - np.einsum("gi,gi->g", p2, p2)
+    s23 = np.einsum("gn,gn->g", c2, c3) - np.einsum("gi,gi->g", p2, p3)
+    s33 = np.einsum("gn,gn->g", c3, c3) - np.einsum("gi,gi->g", p3, p3)
     b2 = c2 @ r0
     b3 = c3 @ r0
     with np.errstate(all="ignore"):

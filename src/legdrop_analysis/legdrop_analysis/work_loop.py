@@ -104,6 +104,38 @@ def loop_area(compression: np.ndarray, force: np.ndarray) -> float:
     return float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(c)))
 
 
+def merged_knots(
+    ct: np.ndarray, cv: np.ndarray, ft: np.ndarray, fv: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both piecewise-linear signals on the union of their knots: (t, c, f)
+    as ``t = np.union1d(ct, ft)``, ``np.interp(t, ct, cv)``, ``np.interp(t,
+    ft, fv)`` give them, to the bit. ``ct`` and ``ft`` increase and share
+    their first and last knot (touch-down and the end); each signal is read
+    off its own knots and interpolated only at the other's (np.interp
+    returns a knot's value exactly there)."""
+    te, tf = ct[1:-1], ft[1:-1]
+    pos = np.searchsorted(te, tf)
+    if (
+        not (np.all(ct[1:] > ct[:-1]) and np.all(ft[1:] > ft[:-1]))
+        or (len(te) and len(tf) and np.any(te[np.minimum(pos, len(te) - 1)] == tf))
+    ):
+        t = np.union1d(ct, ft)  # a force stamp on an encoder stamp, or repeated stamps
+        return t, np.interp(t, ct, cv), np.interp(t, ft, fv)
+    n = len(te) + len(tf) + 2
+    at_f = pos + np.arange(1, len(tf) + 1)  # where the force's inner knots go
+    at_e = np.ones(n, dtype=bool)
+    at_e[at_f] = False
+    at_e[0] = at_e[-1] = False
+    t = np.empty(n)
+    c = np.empty(n)
+    f = np.empty(n)
+    t[0], t[-1], c[0], c[-1], f[0], f[-1] = ct[0], ct[-1], cv[0], cv[-1], fv[0], fv[-1]
+    t[at_e], t[at_f] = te, tf
+    c[at_e], c[at_f] = cv[1:-1], np.interp(tf, ct, cv)
+    f[at_e], f[at_f] = np.interp(te, ft, fv), fv[1:-1]
+    return t, c, f
+
+
 def compute_work_loop(
     t_enc: np.ndarray,
     y_enc: np.ndarray,
@@ -171,10 +203,8 @@ def compute_work_loop(
     ft = np.concatenate(([t_touch_down], tf, [t_end]))
     fv = np.concatenate(([f_td], fs, [f_end]))
     # Merged time base (stamps of both streams are distinct in practice;
-    # np.union1d also removes exact coincidences).
-    t = np.union1d(ct, ft)
-    c = np.interp(t, ct, cv)
-    f = np.interp(t, ft, fv)
+    # an exact coincidence is one knot).
+    t, c, f = merged_knots(ct, cv, ft, fv)
 
     work = integrate_f_dc(c, f)
     k_ms = int(np.argmax(c))
