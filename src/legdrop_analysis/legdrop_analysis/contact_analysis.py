@@ -231,8 +231,7 @@ def locate_lift_off(w: ContactSamples, s: AnalysisSettings, warnings: list[str])
     contact, tf, ff = w.contact, w.tf, w.ff
     if contact.kind == "lift_off":
         inside = (tf >= contact.t_start) & (tf <= contact.t_last)
-        t_end = force_zero_crossing(tf[inside], ff[inside], 3)
-        return min(max(t_end, contact.t_last), contact.t_release + 0.002)
+        return lift_off_time(contact, tf[inside], ff[inside])
     if contact.kind == "rest":
         warnings.append("no lift-off: the leg came to rest on the plate")
     elif contact.kind == "too_long":
@@ -240,6 +239,15 @@ def locate_lift_off(w: ContactSamples, s: AnalysisSettings, warnings: list[str])
     else:
         warnings.append("the data ended during the contact")
     return contact.t_release
+
+
+def lift_off_time(contact: Contact, tf: np.ndarray, ff: np.ndarray) -> float:
+    """Lift-off of a contact that lifted off from its last force samples
+    ``tf``, ``ff`` (inside it, in time order; the last three are used): the
+    zero crossing of their line, kept between the last contact sample and
+    2 ms after the release."""
+    t_end = force_zero_crossing(tf, ff, 3)
+    return min(max(t_end, contact.t_last), contact.t_release + 0.002)
 
 
 def lift_off_std(w: ContactSamples, t_end: float, force_noise_n: float) -> float:

@@ -56,6 +56,7 @@ class LoopEnergies:
         self.force_span = force_span
         self.force_touch_down = force_touch_down
         self.n_extrapolate = n_extrapolate
+        self._te, self._tf = te, tf
         self._ordered = _increasing(np.asarray(te)) and _increasing(np.asarray(tf))
         self._ye_filtered: dict[tuple[int, int], np.ndarray] = {}
         self._ff_filtered: dict[tuple[int, int], np.ndarray] = {}
@@ -89,10 +90,10 @@ class LoopEnergies:
         if not t_end > t_td:
             raise WorkLoopError(f"contact ends ({t_end}) before it starts ({t_td})")
         # the samples strictly inside (t_td, t_end), as compute_work_loop takes them
-        e0 = int(np.searchsorted(te_all, t_td, side="right"))
-        e1 = int(np.searchsorted(te_all, t_end, side="left"))
-        f0 = int(np.searchsorted(tf_all, t_td, side="right"))
-        f1 = int(np.searchsorted(tf_all, t_end, side="left"))
+        e0 = int(te_all.searchsorted(t_td, side="right"))
+        e1 = int(te_all.searchsorted(t_end, side="left"))
+        f0 = int(tf_all.searchsorted(t_td, side="right"))
+        f1 = int(tf_all.searchsorted(t_end, side="left"))
         te, tf = te_all[e0:e1], tf_all[f0:f1]
         if len(te) < 2:
             raise WorkLoopError(f"only {len(te)} position sample(s) inside the contact")
@@ -123,7 +124,9 @@ class LoopEnergies:
         cv = np.concatenate(([0.0], ce, [c_end]))
         ft = np.concatenate(([t_td], tf, [t_end]))
         fv = np.concatenate(([f_td], fs, [f_end]))
-        _, c, f = merged_knots(ct, cv, ft, fv)
+        # (the contact's own stamps were checked; moved ones are checked there)
+        same = te_all is self._te and tf_all is self._tf
+        _, c, f = merged_knots(ct, cv, ft, fv, increasing=same)
         # integrate_f_dc's cumulative sum, read at mid-stance and at the end
         work = np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(c))
         k_ms = int(np.argmax(c))

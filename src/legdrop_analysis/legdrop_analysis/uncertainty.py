@@ -46,7 +46,7 @@ import numpy as np
 from legdrop_analysis.contact_analysis import (
     ContactSamples,
     TouchDown,
-    locate_lift_off,
+    lift_off_time,
     locate_touch_down,
 )
 from legdrop_analysis.drop_result import UncertaintyInputs
@@ -256,7 +256,8 @@ def contact_uncertainty(
     if lifted:
         d_lo = slope(lambda h: energies(t_end=t_end + h), 2e-6, base)
         last = np.flatnonzero((w.tf >= contact.t_start) & (w.tf <= contact.t_last))[-3:]
-        lift_off = lambda ff: locate_lift_off(replace(w, ff=ff), s, [])  # noqa: E731
+        # locate_lift_off's time, from the same last samples
+        lift_off = lambda ff: lift_off_time(contact, w.tf[last], ff[last])  # noqa: E731
         for j, dt in _event_gradient(lift_off, w.ff, last, bump):
             wf[weights.force_index == j] += d_lo * dt
     if td.source == "position, force zero":

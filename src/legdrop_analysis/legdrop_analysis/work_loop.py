@@ -105,19 +105,20 @@ def loop_area(compression: np.ndarray, force: np.ndarray) -> float:
 
 
 def merged_knots(
-    ct: np.ndarray, cv: np.ndarray, ft: np.ndarray, fv: np.ndarray
+    ct: np.ndarray, cv: np.ndarray, ft: np.ndarray, fv: np.ndarray, *, increasing: bool = False
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Both piecewise-linear signals on the union of their knots: (t, c, f)
     as ``t = np.union1d(ct, ft)``, ``np.interp(t, ct, cv)``, ``np.interp(t,
     ft, fv)`` give them, to the bit. ``ct`` and ``ft`` increase and share
     their first and last knot (touch-down and the end); each signal is read
     off its own knots and interpolated only at the other's (np.interp
-    returns a knot's value exactly there)."""
+    returns a knot's value exactly there). ``increasing``: the caller knows
+    that each strictly increases (else it is checked)."""
     te, tf = ct[1:-1], ft[1:-1]
-    pos = np.searchsorted(te, tf)
+    pos = te.searchsorted(tf)
     if (
-        not (np.all(ct[1:] > ct[:-1]) and np.all(ft[1:] > ft[:-1]))
-        or (len(te) and len(tf) and np.any(te[np.minimum(pos, len(te) - 1)] == tf))
+        not (increasing or (np.all(ct[1:] > ct[:-1]) and np.all(ft[1:] > ft[:-1])))
+        or (len(te) and len(tf) and (te[np.minimum(pos, len(te) - 1)] == tf).any())
     ):
         t = np.union1d(ct, ft)  # a force stamp on an encoder stamp, or repeated stamps
         return t, np.interp(t, ct, cv), np.interp(t, ft, fv)
