@@ -116,9 +116,8 @@ def merged_knots(
     that each strictly increases (else it is checked)."""
     te, tf = ct[1:-1], ft[1:-1]
     pos = te.searchsorted(tf)
-    if (
-        not (increasing or (np.all(ct[1:] > ct[:-1]) and np.all(ft[1:] > ft[:-1])))
-        or (len(te) and len(tf) and (te[np.minimum(pos, len(te) - 1)] == tf).any())
+    if not (increasing or (np.all(ct[1:] > ct[:-1]) and np.all(ft[1:] > ft[:-1]))) or (
+        len(te) and len(tf) and (te[np.minimum(pos, len(te) - 1)] == tf).any()
     ):
         t = np.union1d(ct, ft)  # a force stamp on an encoder stamp, or repeated stamps
         return t, np.interp(t, ct, cv), np.interp(t, ft, fv)
