@@ -34,6 +34,7 @@ from legdrop_analysis.touch_down import (
     force_rise_start,
     force_zero_crossing,
     force_zero_start,
+    line_fit,
     locate_onset,
 )
 from legdrop_analysis.work_loop import G, WorkLoop, WorkLoopError
@@ -259,7 +260,7 @@ def lift_off_std(w: ContactSamples, t_end: float, force_noise_n: float) -> float
     if contact.kind != "lift_off" or len(inside) < 2 or not math.isfinite(force_noise_n):
         return math.nan
     x = tf[inside] - t_end
-    slope, _ = np.polyfit(x, ff[inside], 1)
+    slope, _ = line_fit(x, ff[inside])
     sxx = float(((x - x.mean()) ** 2).sum())
     if slope >= 0 or sxx <= 0:
         return math.nan

@@ -252,6 +252,21 @@ def _check_counts(tau: np.ndarray, lo: float, hi: float, min_flight: int, min_co
         )
 
 
+def line_fit(x: np.ndarray, f: np.ndarray) -> tuple[float, float]:
+    """(slope, intercept) of the least-squares line through a few points:
+    np.polyfit(x, f, 1) in closed form (the force's ends are fitted on
+    three samples, many times over)."""
+    xs, fs = np.asarray(x, dtype=np.float64).tolist(), np.asarray(f, dtype=np.float64).tolist()
+    n = len(xs)
+    xm, fm = sum(xs) / n, sum(fs) / n
+    sxx = sum((a - xm) * (a - xm) for a in xs)
+    if not sxx > 0:  # (repeated stamps: polyfit's least-norm answer)
+        slope, intercept = np.polyfit(x, f, 1)
+        return float(slope), float(intercept)
+    slope = sum((a - xm) * (b - fm) for a, b in zip(xs, fs, strict=True)) / sxx
+    return slope, fm - slope * xm
+
+
 def force_zero_crossing(t: np.ndarray, f: np.ndarray, n_fit: int = 3) -> float:
     """Time where the straight line through the last ``n_fit`` samples of a
     falling force reaches zero (least squares).
@@ -266,7 +281,7 @@ def force_zero_crossing(t: np.ndarray, f: np.ndarray, n_fit: int = 3) -> float:
     if len(t) == 1:
         return float(t[0])
     tm = t - t[-1]
-    slope, intercept = np.polyfit(tm, f, 1)
+    slope, intercept = line_fit(tm, f)
     if slope >= 0.0:
         return float(t[-1])
     return float(t[-1] - intercept / slope)
@@ -279,7 +294,7 @@ def force_zero_start(t: np.ndarray, f: np.ndarray, n_fit: int = 3) -> float:
     f = np.asarray(f, dtype=np.float64)[:n_fit]
     if len(t) < 2:
         return -np.inf
-    slope, intercept = np.polyfit(t - t[0], f, 1)
+    slope, intercept = line_fit(t - t[0], f)
     if slope <= 0.0:
         return -np.inf
     return float(t[0] - intercept / slope)
@@ -335,7 +350,7 @@ def extrapolate_start(t: np.ndarray, f: np.ndarray, t0: float, n_fit: int = 3) -
         raise OnsetError("no contact force samples to extrapolate touch-down from")
     if len(t) == 1:
         return float(f[0])
-    _, intercept = np.polyfit(t - t0, f, 1)
+    _, intercept = line_fit(t - t0, f)
     return float(intercept)
 
 
