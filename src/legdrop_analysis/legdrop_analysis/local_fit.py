@@ -193,9 +193,9 @@ def smoothing_matrix(
     x = (tf[idx] - tf[centres][:, None]) / half_width_s
     weight = np.interp(x, u, kernel, left=0.0, right=0.0) * inside
     weight /= weight.sum(axis=1, keepdims=True)
-    w = np.zeros((len(centres), len(tf)))
-    np.add.at(w, (np.repeat(np.arange(len(centres)), idx.shape[1]), idx.ravel()), weight.ravel())
-    return w
+    flat = (np.arange(len(centres))[:, None] * len(tf) + idx).ravel()
+    w = np.bincount(flat, weight.ravel(), minlength=len(centres) * len(tf))
+    return w.reshape(len(centres), len(tf))
 
 
 def hidden_steps(
@@ -230,8 +230,15 @@ def hidden_steps(
     cumulative /= cumulative[-1]
     frac = (np.arange(phases) + 0.5) / phases
     ts = (t[:-1, None] + np.diff(t)[:, None] * frac[None, :]).ravel()
-    x = (t[None, :] - ts[:, None]) / half_width_s  # (candidates, samples)
-    near = np.abs(x) < 1.0
+    # Each candidate against the samples of a band around it (half again
+    # the pattern's reach: the pattern's own support is |x| < 1 below).
+    lo = np.searchsorted(t, ts - 1.5 * half_width_s)
+    hi = np.searchsorted(t, ts + 1.5 * half_width_s, side="right")
+    idx = lo[:, None] + np.arange(int((hi - lo).max()))[None, :]
+    there = idx < len(t)
+    idx = np.minimum(idx, len(t) - 1)
+    x = (t[idx] - ts[:, None]) / half_width_s  # (candidates, band)
+    near = (np.abs(x) < 1.0) & there
     pattern = np.where(near, (x > 0) - np.interp(x, u, cumulative), 0.0)
     # blind to a + b x over the pattern's support
     n1 = near.sum(axis=1)
@@ -244,7 +251,7 @@ def hidden_steps(
     pattern = np.where(near, pattern - a[:, None] - b[:, None] * x, 0.0)
     norm = np.sqrt(np.einsum("ck,ck->c", pattern, pattern))
     with np.errstate(all="ignore"):
-        z = np.abs(pattern @ r) / (noise * norm)
+        z = np.abs(np.einsum("ck,ck->c", pattern, r[idx])) / (noise * norm)
     z = np.where(np.isfinite(z) & (n1 >= 6), z, 0.0)
     found: list[float] = []
     while len(found) < most:
