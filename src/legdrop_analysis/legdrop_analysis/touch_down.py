@@ -96,9 +96,11 @@ def _fit_grid(
     q, _ = np.linalg.qr(base)
     r0 = y - q @ (q.T @ y)
     rss0 = float(r0 @ r0)
-    u = np.clip(tau[None, :] - grid[:, None], 0.0, None)  # (G, n)
-    c2 = 0.5 * u * u
-    c3 = c2 * u / 3.0
+    u = np.maximum(tau[None, :] - grid[:, None], 0.0)  # (G, n)
+    c2 = u * u
+    c2 *= 0.5
+    c3 = c2 * u
+    c3 /= 3.0
     # the products of the columns made orthogonal to the flight, without
     # making them: x' y' = x y - (q^T x) (q^T y); r0 is orthogonal already
     p2, p3 = c2 @ q, c3 @ q
