@@ -86,6 +86,23 @@ def _line_at(x: np.ndarray) -> np.ndarray:
     return (sxx - sx * x) / (len(x) * sxx - sx * sx)
 
 
+def _gradient(f: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """np.gradient(f, x) for knots ``x`` that are not evenly spaced: second
+    order inside, first order at the ends (its formula, without its
+    generality; evenly spaced knots differ by rounding only)."""
+    dx = np.diff(x)
+    dx1, dx2 = dx[:-1], dx[1:]
+    out = np.empty(len(f))
+    out[1:-1] = (
+        -dx2 / (dx1 * (dx1 + dx2)) * f[:-2]
+        + (dx2 - dx1) / (dx1 * dx2) * f[1:-1]
+        + dx1 / (dx2 * (dx1 + dx2)) * f[2:]
+    )
+    out[0] = (f[1] - f[0]) / dx[0]
+    out[-1] = (f[-1] - f[-2]) / dx[-1]
+    return out
+
+
 def _prefix_weights(c: np.ndarray, f: np.ndarray, stop: int) -> tuple[np.ndarray, np.ndarray]:
     """d/df and d/dc of sum_{k < stop} (f_k + f_{k+1}) / 2 * (c_{k+1} - c_k)."""
     n = len(c)
@@ -173,7 +190,7 @@ def loop_weights(
     position = -np.column_stack(
         [moving_average_transpose(wce[:, k], encoder_span) for k in range(2)]
     )
-    rate = np.gradient(cv, ct) if len(ct) > 2 else np.zeros(len(ct))
+    rate = _gradient(cv, ct) if len(ct) > 2 else np.zeros(len(ct))
     return LoopWeights(
         force=force,
         force_index=jf,
