@@ -36,6 +36,7 @@ from legdrop_analysis.local_fit import (
     local_acceleration,
     smoothing_matrix,
 )
+from legdrop_analysis.order_stats import median
 
 __all__ = [
     "ALIGNMENT_MODES",
@@ -237,8 +238,8 @@ def _outliers(r: np.ndarray, t: np.ndarray, t_first: float, s: LagFitSettings) -
     ``noise_floor_n``), and a ringing foot at the start of the contact: the
     samples before the first run of five good ones, when that run starts
     within ``ring_s`` of the first contact sample."""
-    centred = r - np.median(r)
-    scale = 1.4826 * float(np.median(np.abs(centred)))
+    centred = r - median(r)
+    scale = 1.4826 * median(np.abs(centred))
     bad = np.abs(centred) > s.outlier_sigmas * max(scale, s.noise_floor_n)
     if bad[0]:
         good = (~bad).astype(np.int64)
@@ -261,7 +262,7 @@ def _force_steps(t: np.ndarray, f: np.ndarray, sigmas: float, noise_floor: float
     if len(f) < 8:
         return np.empty(0)
     d3 = np.diff(f, 3)
-    scale = 1.4826 * float(np.median(np.abs(d3 - np.median(d3))))
+    scale = 1.4826 * median(np.abs(d3 - median(d3)))
     big = np.flatnonzero(np.abs(d3) > sigmas * max(scale, math.sqrt(20.0) * noise_floor))
     # d3[i] spans samples i .. i+3: the step lies between i+1 and i+2
     return 0.5 * (t[big + 1] + t[big + 2])
@@ -488,7 +489,7 @@ def force_noise(f: np.ndarray) -> float:
     if len(f) < 8:
         return math.nan
     d3 = np.diff(np.asarray(f, dtype=np.float64), 3)
-    return 1.4826 * float(np.median(np.abs(d3 - np.median(d3)))) / math.sqrt(20.0)
+    return 1.4826 * median(np.abs(d3 - median(d3))) / math.sqrt(20.0)
 
 
 def _lag_std_from_noise(jac: np.ndarray, weights: np.ndarray, noise: float) -> float:

@@ -22,6 +22,7 @@ from legdrop_analysis.alignment import AlignmentError, LagFit, estimate_force_la
 from legdrop_analysis.clock_tracker import ClockEstimate, EncoderClockTracker
 from legdrop_analysis.contact_scan import Contact
 from legdrop_analysis.lag_pool import LagPool, PooledLag
+from legdrop_analysis.order_stats import median
 from legdrop_analysis.settings import AnalysisSettings
 from legdrop_analysis.stream_assembly import SampleSeries
 
@@ -164,7 +165,7 @@ class SensorTiming:
     ) -> FlightNoise:
         """The noise of both sensors between stamps ``t0`` and ``t1`` (a flight)."""
         _, f = _view(force, t0, t1)
-        force_n = 1.4826 * float(np.median(np.abs(f - np.median(f)))) if len(f) > 8 else math.nan
+        force_n = 1.4826 * median(np.abs(f - median(f))) if len(f) > 8 else math.nan
         return FlightNoise(force_n, _rest_noise(*_view(encoder, t0, t1)))
 
 
@@ -199,4 +200,4 @@ def _rest_noise(t: np.ndarray, y: np.ndarray, window_s: float = 0.025) -> float:
     still = (n >= 16) & (np.abs(slope) < 1e-3) & np.isfinite(slope)
     if not still.any():
         return math.nan
-    return float(np.median(np.sqrt(np.maximum(rss[still], 0.0) / (n[still] - 2))))
+    return median(np.sqrt(np.maximum(rss[still], 0.0) / (n[still] - 2)))

@@ -52,6 +52,7 @@ from legdrop_analysis.contact_analysis import (
 from legdrop_analysis.drop_result import UncertaintyInputs
 from legdrop_analysis.loop_energies import LoopEnergies
 from legdrop_analysis.loop_weights import LoopWeights, loop_weights
+from legdrop_analysis.order_stats import median
 from legdrop_analysis.settings import AnalysisSettings
 from legdrop_analysis.touch_down import OnsetError, locate_onset, onset_time_std
 from legdrop_analysis.work_loop import WorkLoop
@@ -166,8 +167,8 @@ def measure_force_zero(flight_n: np.ndarray, contact_n: np.ndarray) -> ForceZero
     step = reading_step(np.concatenate((f, np.asarray(contact_n, dtype=np.float64))))
     if len(f) < 8:
         return ForceZero(0.0, math.nan, math.nan, step, len(f))
-    med = float(np.median(f))
-    sigma = 1.4826 * float(np.median(np.abs(f - med)))
+    med = median(f)
+    sigma = 1.4826 * median(np.abs(f - med))
     keep = np.abs(f - med) <= max(6.0 * sigma, 2.0 * step)
     zero = float(np.mean(f[keep]))
     scatter = float(np.std(f[keep])) if keep.sum() > 1 else 0.0
