@@ -122,17 +122,17 @@ def merged_knots(
         t = np.union1d(ct, ft)  # a force stamp on an encoder stamp, or repeated stamps
         return t, np.interp(t, ct, cv), np.interp(t, ft, fv)
     n = len(te) + len(tf) + 2
-    at_f = pos + np.arange(1, len(tf) + 1)  # where the force's inner knots go
-    at_e = np.ones(n, dtype=bool)
-    at_e[at_f] = False
-    at_e[0] = at_e[-1] = False
-    t = np.empty(n)
+    # where each signal's inner knots go: after the other's before them
+    at_f = pos + np.arange(1, len(tf) + 1)
+    at_e = tf.searchsorted(te) + np.arange(1, len(te) + 1)
     c = np.empty(n)
     f = np.empty(n)
-    t[0], t[-1], c[0], c[-1], f[0], f[-1] = ct[0], ct[-1], cv[0], cv[-1], fv[0], fv[-1]
-    t[at_e], t[at_f] = te, tf
+    c[0], c[-1], f[0], f[-1] = cv[0], cv[-1], fv[0], fv[-1]
     c[at_e], c[at_f] = cv[1:-1], np.interp(tf, ct, cv)
     f[at_e], f[at_f] = np.interp(te, ft, fv), fv[1:-1]
+    t = np.empty(n)
+    t[0], t[-1] = ct[0], ct[-1]
+    t[at_e], t[at_f] = te, tf
     return t, c, f
 
 
