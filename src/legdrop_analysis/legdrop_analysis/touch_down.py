@@ -96,11 +96,15 @@ def _fit_grid(
     q, _ = np.linalg.qr(base)
     r0 = y - q @ (q.T @ y)
     rss0 = float(r0 @ r0)
-    u = np.maximum(tau[None, :] - grid[:, None], 0.0)  # (G, n)
+    # (the onset columns are 0 up to the earliest candidate: only the
+    # samples after it enter their products)
+    after = tau > grid.min() if len(grid) else np.zeros(len(tau), dtype=bool)
+    u = np.maximum(tau[None, after] - grid[:, None], 0.0)  # (G, samples after)
     c2 = u * u
     c2 *= 0.5
     c3 = c2 * u
     c3 /= 3.0
+    q, r0 = q[after], r0[after]
     # the products of the columns made orthogonal to the flight, without
     # making them: x' y' = x y - (q^T x) (q^T y); r0 is orthogonal already
     p2, p3 = c2 @ q, c3 @ q
