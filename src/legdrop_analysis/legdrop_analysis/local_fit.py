@@ -85,10 +85,20 @@ def acceleration_grid(
     idx = np.minimum(idx, n - 1)
     u = (t[idx] - centre[:, None]) / h
     w = np.where(inside, (1.0 - u * u) ** 2, 0.0)
-    powers = u[..., None] ** np.arange(degree + 1)  # (grid, width, degree + 1)
-    wp = powers * w[..., None]
-    ata = np.einsum("gki,gkj->gij", wp, powers)
-    aty = np.einsum("gki,gk->gi", wp, y[idx] - y[lo][:, None])
+    # The normal equations from the weighted moments sum w u^p (p <= 2 degree)
+    # and sum w u^p dy (p <= degree): each a sum over the window, no
+    # (grid, width, degree + 1) products.
+    dy = y[idx] - y[lo][:, None]
+    moments = np.empty((count, 2 * degree + 1))
+    aty = np.empty((count, degree + 1))
+    wu = w
+    for p in range(2 * degree + 1):
+        if p:
+            wu = wu * u
+        moments[:, p] = wu.sum(axis=1)
+        if p <= degree:
+            aty[:, p] = np.einsum("gk,gk->g", wu, dy)
+    ata = moments[:, np.add.outer(np.arange(degree + 1), np.arange(degree + 1))]
     # Known where both halves of the window hold samples, the window's
     # weight is at least half that of evenly spread samples, and no gap
     # inside it is longer than max_gap_s.
@@ -96,8 +106,8 @@ def acceleration_grid(
     gap_count = np.concatenate(([0], np.cumsum(gaps)))
     has_gap = gap_count[np.maximum(hi - 1, lo)] - gap_count[lo] > 0
     expected = (16.0 / 15.0) * h / spacing
-    left = np.where(inside & (u < 0), w, 0.0).sum(axis=1)
-    right = np.where(inside & (u > 0), w, 0.0).sum(axis=1)
+    left = np.where(u < 0, w, 0.0).sum(axis=1)  # (w is 0 outside the window)
+    right = np.where(u > 0, w, 0.0).sum(axis=1)
     ok = (~has_gap) & (left >= 0.25 * expected) & (right >= 0.25 * expected)
     acc = np.full(count, np.nan)
     if ok.any():
@@ -183,9 +193,9 @@ def smoothing_matrix(
     x = (tf[idx] - tf[centres][:, None]) / half_width_s
     weight = np.interp(x, u, kernel, left=0.0, right=0.0) * inside
     weight /= weight.sum(axis=1, keepdims=True)
-    w = np.zeros((len(centres), len(tf)))
-    np.add.at(w, (np.repeat(np.arange(len(centres)), idx.shape[1]), idx.ravel()), weight.ravel())
-    return w
+    flat = (np.arange(len(centres))[:, None] * len(tf) + idx).ravel()
+    w = np.bincount(flat, weight.ravel(), minlength=len(centres) * len(tf))
+    return w.reshape(len(centres), len(tf))
 
 
 def hidden_steps(
@@ -220,8 +230,15 @@ def hidden_steps(
     cumulative /= cumulative[-1]
     frac = (np.arange(phases) + 0.5) / phases
     ts = (t[:-1, None] + np.diff(t)[:, None] * frac[None, :]).ravel()
-    x = (t[None, :] - ts[:, None]) / half_width_s  # (candidates, samples)
-    near = np.abs(x) < 1.0
+    # Each candidate against the samples of a band around it (half again
+    # the pattern's reach: the pattern's own support is |x| < 1 below).
+    lo = np.searchsorted(t, ts - 1.5 * half_width_s)
+    hi = np.searchsorted(t, ts + 1.5 * half_width_s, side="right")
+    idx = lo[:, None] + np.arange(int((hi - lo).max()))[None, :]
+    there = idx < len(t)
+    idx = np.minimum(idx, len(t) - 1)
+    x = (t[idx] - ts[:, None]) / half_width_s  # (candidates, band)
+    near = (np.abs(x) < 1.0) & there
     pattern = np.where(near, (x > 0) - np.interp(x, u, cumulative), 0.0)
     # blind to a + b x over the pattern's support
     n1 = near.sum(axis=1)
@@ -234,7 +251,7 @@ def hidden_steps(
     pattern = np.where(near, pattern - a[:, None] - b[:, None] * x, 0.0)
     norm = np.sqrt(np.einsum("ck,ck->c", pattern, pattern))
     with np.errstate(all="ignore"):
-        z = np.abs(pattern @ r) / (noise * norm)
+        z = np.abs(np.einsum("ck,ck->c", pattern, r[idx])) / (noise * norm)
     z = np.where(np.isfinite(z) & (n1 >= 6), z, 0.0)
     found: list[float] = []
     while len(found) < most:

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from legdrop_analysis.work_loop import merged_knots
+
 
 @dataclass(frozen=True)
 class LoopWeights:
@@ -58,9 +60,7 @@ def moving_average_transpose(w: np.ndarray, span: int) -> np.ndarray:
     k = np.arange(n)
     h = np.minimum(np.minimum(k, n - 1 - k), half)
     share = w / (2 * h + 1)
-    d = np.zeros(n + 1)
-    np.add.at(d, k - h, share)
-    np.add.at(d, k + h + 1, -share)
+    d = np.bincount(k - h, share, minlength=n + 1) - np.bincount(k + h + 1, share, minlength=n + 1)
     return np.cumsum(d)[:n]
 
 
@@ -69,9 +69,11 @@ def _interp_transpose(t: np.ndarray, knots: np.ndarray, w: np.ndarray) -> np.nda
     j = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, len(knots) - 2)
     span = knots[j + 1] - knots[j]
     frac = np.where(span > 0, (t - knots[j]) / np.where(span > 0, span, 1.0), 0.0)
-    out = np.zeros((len(knots), *w.shape[1:]))
-    np.add.at(out, j, w * (1.0 - frac)[:, None])
-    np.add.at(out, j + 1, w * frac[:, None])
+    n = len(knots)
+    out = np.empty((n, *w.shape[1:]))
+    for col in range(w.shape[1]):
+        out[:, col] = np.bincount(j, w[:, col] * (1.0 - frac), minlength=n)
+        out[:, col] += np.bincount(j + 1, w[:, col] * frac, minlength=n)
     return out
 
 
@@ -79,8 +81,26 @@ def _line_at(x: np.ndarray) -> np.ndarray:
     """Weights of the least-squares line's value at x = 0 on the points' values."""
     if len(x) == 1:
         return np.ones(1)
-    a = np.column_stack((x, np.ones_like(x)))
-    return np.linalg.pinv(a)[1]
+    # intercept = sum_i (Sxx - Sx x_i) y_i / (n Sxx - Sx^2)
+    sx, sxx = float(x.sum()), float(x @ x)
+    return (sxx - sx * x) / (len(x) * sxx - sx * sx)
+
+
+def _gradient(f: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """np.gradient(f, x) for knots ``x`` that are not evenly spaced: second
+    order inside, first order at the ends (its formula, without its
+    generality; evenly spaced knots differ by rounding only)."""
+    dx = np.diff(x)
+    dx1, dx2 = dx[:-1], dx[1:]
+    out = np.empty(len(f))
+    out[1:-1] = (
+        -dx2 / (dx1 * (dx1 + dx2)) * f[:-2]
+        + (dx2 - dx1) / (dx1 * dx2) * f[1:-1]
+        + dx1 / (dx2 * (dx1 + dx2)) * f[2:]
+    )
+    out[0] = (f[1] - f[0]) / dx[0]
+    out[-1] = (f[-1] - f[-2]) / dx[-1]
+    return out
 
 
 def _prefix_weights(c: np.ndarray, f: np.ndarray, stop: int) -> tuple[np.ndarray, np.ndarray]:
@@ -144,9 +164,7 @@ def loop_weights(
     cv = np.concatenate(([0.0], ce, [c_end]))
     ft = np.concatenate(([t_touch_down], tf, [t_end]))
     fv = np.concatenate(([f_td], fs, [f_end]))
-    t = np.union1d(ct, ft)
-    c = np.interp(t, ct, cv)
-    f = np.interp(t, ft, fv)
+    t, c, f = merged_knots(ct, cv, ft, fv)
     k_ms = int(np.argmax(c))
     wf = np.zeros((len(t), 2))
     wc = np.zeros((len(t), 2))
@@ -172,7 +190,7 @@ def loop_weights(
     position = -np.column_stack(
         [moving_average_transpose(wce[:, k], encoder_span) for k in range(2)]
     )
-    rate = np.gradient(cv, ct) if len(ct) > 2 else np.zeros(len(ct))
+    rate = _gradient(cv, ct) if len(ct) > 2 else np.zeros(len(ct))
     return LoopWeights(
         force=force,
         force_index=jf,

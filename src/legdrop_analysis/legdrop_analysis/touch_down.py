@@ -96,14 +96,21 @@ def _fit_grid(
     q, _ = np.linalg.qr(base)
     r0 = y - q @ (q.T @ y)
     rss0 = float(r0 @ r0)
-    u = np.clip(tau[None, :] - grid[:, None], 0.0, None)  # (G, n)
-    c2 = 0.5 * u * u
-    c3 = c2 * u / 3.0
-    c2 -= (c2 @ q) @ q.T
-    c3 -= (c3 @ q) @ q.T
-    s22 = np.einsum("gn,gn->g", c2, c2)
-    s23 = np.einsum("gn,gn->g", c2, c3)
-    s33 = np.einsum("gn,gn->g", c3, c3)
+    # (the onset columns are 0 up to the earliest candidate: only the
+    # samples after it enter their products)
+    after = tau > grid.min() if len(grid) else np.zeros(len(tau), dtype=bool)
+    u = np.maximum(tau[None, after] - grid[:, None], 0.0)  # (G, samples after)
+    c2 = u * u
+    c2 *= 0.5
+    c3 = c2 * u
+    c3 /= 3.0
+    q, r0 = q[after], r0[after]
+    # the products of the columns made orthogonal to the flight, without
+    # making them: x' y' = x y - (q^T x) (q^T y); r0 is orthogonal already
+    p2, p3 = c2 @ q, c3 @ q
+    s22 = np.einsum("gn,gn->g", c2, c2) - np.einsum("gi,gi->g", p2, p2)
+    s23 = np.einsum("gn,gn->g", c2, c3) - np.einsum("gi,gi->g", p2, p3)
+    s33 = np.einsum("gn,gn->g", c3, c3) - np.einsum("gi,gi->g", p3, p3)
     b2 = c2 @ r0
     b3 = c3 @ r0
     with np.errstate(all="ignore"):
@@ -251,6 +258,21 @@ def _check_counts(tau: np.ndarray, lo: float, hi: float, min_flight: int, min_co
         )
 
 
+def line_fit(x: np.ndarray, f: np.ndarray) -> tuple[float, float]:
+    """(slope, intercept) of the least-squares line through a few points:
+    np.polyfit(x, f, 1) in closed form (the force's ends are fitted on
+    three samples, many times over)."""
+    xs, fs = np.asarray(x, dtype=np.float64).tolist(), np.asarray(f, dtype=np.float64).tolist()
+    n = len(xs)
+    xm, fm = sum(xs) / n, sum(fs) / n
+    sxx = sum((a - xm) * (a - xm) for a in xs)
+    if not sxx > 0:  # (repeated stamps: polyfit's least-norm answer)
+        slope, intercept = np.polyfit(x, f, 1)
+        return float(slope), float(intercept)
+    slope = sum((a - xm) * (b - fm) for a, b in zip(xs, fs, strict=True)) / sxx
+    return slope, fm - slope * xm
+
+
 def force_zero_crossing(t: np.ndarray, f: np.ndarray, n_fit: int = 3) -> float:
     """Time where the straight line through the last ``n_fit`` samples of a
     falling force reaches zero (least squares).
@@ -265,7 +287,7 @@ def force_zero_crossing(t: np.ndarray, f: np.ndarray, n_fit: int = 3) -> float:
     if len(t) == 1:
         return float(t[0])
     tm = t - t[-1]
-    slope, intercept = np.polyfit(tm, f, 1)
+    slope, intercept = line_fit(tm, f)
     if slope >= 0.0:
         return float(t[-1])
     return float(t[-1] - intercept / slope)
@@ -278,7 +300,7 @@ def force_zero_start(t: np.ndarray, f: np.ndarray, n_fit: int = 3) -> float:
     f = np.asarray(f, dtype=np.float64)[:n_fit]
     if len(t) < 2:
         return -np.inf
-    slope, intercept = np.polyfit(t - t[0], f, 1)
+    slope, intercept = line_fit(t - t[0], f)
     if slope <= 0.0:
         return -np.inf
     return float(t[0] - intercept / slope)
@@ -334,7 +356,7 @@ def extrapolate_start(t: np.ndarray, f: np.ndarray, t0: float, n_fit: int = 3) -
         raise OnsetError("no contact force samples to extrapolate touch-down from")
     if len(t) == 1:
         return float(f[0])
-    _, intercept = np.polyfit(t - t0, f, 1)
+    _, intercept = line_fit(t - t0, f)
     return float(intercept)
 
 

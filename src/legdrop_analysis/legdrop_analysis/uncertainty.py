@@ -46,14 +46,16 @@ import numpy as np
 from legdrop_analysis.contact_analysis import (
     ContactSamples,
     TouchDown,
-    locate_lift_off,
+    lift_off_time,
     locate_touch_down,
 )
 from legdrop_analysis.drop_result import UncertaintyInputs
+from legdrop_analysis.loop_energies import LoopEnergies
 from legdrop_analysis.loop_weights import LoopWeights, loop_weights
+from legdrop_analysis.order_stats import median
 from legdrop_analysis.settings import AnalysisSettings
 from legdrop_analysis.touch_down import OnsetError, locate_onset, onset_time_std
-from legdrop_analysis.work_loop import WorkLoop, WorkLoopError, compute_work_loop
+from legdrop_analysis.work_loop import WorkLoop
 
 #: The parts of the uncertainty, in the order the figures list them.
 SOURCES = (
@@ -165,8 +167,8 @@ def measure_force_zero(flight_n: np.ndarray, contact_n: np.ndarray) -> ForceZero
     step = reading_step(np.concatenate((f, np.asarray(contact_n, dtype=np.float64))))
     if len(f) < 8:
         return ForceZero(0.0, math.nan, math.nan, step, len(f))
-    med = float(np.median(f))
-    sigma = 1.4826 * float(np.median(np.abs(f - med)))
+    med = median(f)
+    sigma = 1.4826 * median(np.abs(f - med))
     keep = np.abs(f - med) <= max(6.0 * sigma, 2.0 * step)
     zero = float(np.mean(f[keep]))
     scatter = float(np.std(f[keep])) if keep.sum() > 1 else 0.0
@@ -226,22 +228,17 @@ def contact_uncertainty(
     Past 80 lines because it is a list of sources, each a few lines: its sensitivity
     found on this contact, times its standard uncertainty."""
 
+    loop_at = LoopEnergies(
+        w.ye, w.ff, te=w.te, tf=w.tf, lifted_off=lifted, encoder_span=s.encoder_span,
+        force_span=s.force_span, force_touch_down=td.force_start,
+    )  # fmt: skip
+
     def energies(**change: object) -> np.ndarray:
         args = {
-            "te": w.te, "ff": w.ff, "tf": w.tf, "t_td": td.t, "y_td": td.y, "t_end": t_end,
+            "te": w.te, "tf": w.tf, "t_td": td.t, "y_td": td.y, "t_end": t_end,
         }  # fmt: skip
         args.update(change)
-        try:
-            lp = compute_work_loop(
-                args["te"], w.ye, args["tf"], args["ff"],
-                t_touch_down=args["t_td"], y_touch_down=args["y_td"], t_end=args["t_end"],
-                lifted_off=lifted, encoder_span=s.encoder_span, force_span=s.force_span,
-                force_touch_down=td.force_start,
-            )  # fmt: skip
-        except WorkLoopError:
-            return np.full(2, np.nan)
-        end = lp.e_effective_j if lp.e_effective_j is not None else lp.e_loading_j
-        return np.array([lp.e_loading_j, end])
+        return loop_at(args["te"], args["tf"], args["t_td"], args["y_td"], args["t_end"])
 
     weights = loop_weights(
         w.te, w.ye, w.tf, w.ff, t_touch_down=td.t, y_touch_down=td.y, t_end=t_end,
@@ -260,7 +257,8 @@ def contact_uncertainty(
     if lifted:
         d_lo = slope(lambda h: energies(t_end=t_end + h), 2e-6, base)
         last = np.flatnonzero((w.tf >= contact.t_start) & (w.tf <= contact.t_last))[-3:]
-        lift_off = lambda ff: locate_lift_off(replace(w, ff=ff), s, [])  # noqa: E731
+        # locate_lift_off's time, from the same last samples
+        lift_off = lambda ff: lift_off_time(contact, w.tf[last], ff[last])  # noqa: E731
         for j, dt in _event_gradient(lift_off, w.ff, last, bump):
             wf[weights.force_index == j] += d_lo * dt
     if td.source == "position, force zero":
