@@ -30,9 +30,11 @@ from legdrop_analysis.touch_down import locate_onset, onset_time_std
 from legdrop_analysis.uncertainty import (
     FIGURES,
     KINK_SPREAD,
+    exact_time_step,
     measure_force_zero,
     reading_step,
     sampling_covariance,
+    slope,
 )
 from legdrop_analysis.work_loop import compute_work_loop
 
@@ -336,3 +338,17 @@ def test_the_shared_part_of_a_drop_is_its_lag_term_scaled_to_the_pooled_standard
     assert shared_lag_part(r) == pytest.approx(0.5e-3)
     r.figures["force_lag_standard_error_s"] = None  # lag not pooled
     assert shared_lag_part(r) == 0.0
+
+
+def test_a_time_step_moves_epoch_stamps_by_exactly_itself():
+    t0 = 1.7e9 + np.array([0.0, 0.123456, 3.5, 200.25])
+    h = exact_time_step(float(t0[0]))
+    assert abs(h - 2e-6) < 0.2e-6
+    assert np.all((t0 + h) - t0 == h) and np.all(t0 - (t0 - h) == h)
+    # a quantity linear in a stamp's shift, differenced at the step: its slope
+    # comes out as it is (2e-6 itself would move the stamps by 1.907e-6)
+    rate = 3.0
+    moved = lambda dt: np.full(2, rate * float((t0[1] + dt) - t0[1]))  # noqa: E731
+    assert slope(moved, h) == pytest.approx(np.full(2, rate), rel=1e-12)
+    assert slope(moved, 2e-6)[0] == pytest.approx(rate * 0.9537, rel=1e-3)
+    assert exact_time_step(0.25) == pytest.approx(2e-6, rel=1e-9)  # fine spacing: as asked

@@ -246,6 +246,7 @@ def contact_uncertainty(
         force_touch_down=td.force_start,
     )  # fmt: skip
     base = np.array([loop.e_loading_j, loop.e_effective_j if lifted else loop.e_loading_j])
+    h_t = exact_time_step(td.t)  # the step of the sensitivities to a time
     by_force = td.source in FROM_FORCE
     by_position = td.source in FROM_POSITION
     cov: dict[str, np.ndarray] = {}
@@ -255,14 +256,14 @@ def contact_uncertainty(
     contact = w.contact
     bump = max(noise.force_n, 1e-3)
     if lifted:
-        d_lo = slope(lambda h: energies(t_end=t_end + h), 2e-6, base)
+        d_lo = slope(lambda h: energies(t_end=t_end + h), h_t, base)
         last = np.flatnonzero((w.tf >= contact.t_start) & (w.tf <= contact.t_last))[-3:]
         # locate_lift_off's time, from the same last samples
         lift_off = lambda ff: lift_off_time(contact, w.tf[last], ff[last])  # noqa: E731
         for j, dt in _event_gradient(lift_off, w.ff, last, bump):
             wf[weights.force_index == j] += d_lo * dt
     if td.source == "position, force zero":
-        d_td = _touch_down_slope(energies, td, base)
+        d_td = _touch_down_slope(energies, td, base, h_t)
         first = np.flatnonzero(w.tf >= contact.t_start)[:3]
         t_of = _touch_down_time(w, mass=mass, setup=setup, s=s, source=td.source)
         for j, dt in _event_gradient(t_of, w.ff, first, bump):
@@ -278,7 +279,7 @@ def contact_uncertainty(
         t_std = touch_down_std(w, td, s, noise.encoder_m)
     elif td.source == "force":
         t_std = inputs.touch_down_std_s
-    cov["touch_down"] = _term(t_std, lambda: _touch_down_slope(energies, td, base))
+    cov["touch_down"] = _term(t_std, lambda: _touch_down_slope(energies, td, base, h_t))
     cov["lift_off"] = np.zeros((2, 2))  # its noise is in force_noise, its shape in sampling
 
     def lagged(h: float) -> np.ndarray:
@@ -287,12 +288,12 @@ def contact_uncertainty(
             y_td=td.y - td.v * h if by_force else td.y,
         )  # fmt: skip
 
-    cov["force_lag"] = _term(inputs.force_lag_std_s, lambda: slope(lagged, 2e-6, base))
+    cov["force_lag"] = _term(inputs.force_lag_std_s, lambda: slope(lagged, h_t, base))
 
     def shifted(h: float) -> np.ndarray:
         return energies(te=w.te + h, t_td=td.t + h if by_position else td.t)
 
-    clock_cov = _term(inputs.encoder_time_std_s, lambda: slope(shifted, 2e-6, base))
+    clock_cov = _term(inputs.encoder_time_std_s, lambda: slope(shifted, h_t, base))
     if clock is not None and clock.rate_hz > 0 and inputs.encoder_rate_std_hz > 0:
 
         def stretched(eps: float) -> np.ndarray:
@@ -362,10 +363,25 @@ def _term(std: float, sensitivity: Callable[[], np.ndarray]) -> np.ndarray:
 
 
 def _touch_down_slope(
-    energies: Callable[..., np.ndarray], td: TouchDown, at: np.ndarray
+    energies: Callable[..., np.ndarray], td: TouchDown, at: np.ndarray, h: float
 ) -> np.ndarray:
     """d energies / d t_TD, the hip height moved along the flight."""
-    return slope(lambda h: energies(t_td=td.t + h, y_td=td.y + td.v * h), 2e-6, at)
+    return slope(lambda dt: energies(t_td=td.t + dt, y_td=td.y + td.v * dt), h, at)
+
+
+#: The step of the sensitivities to a time (s), about.
+TIME_STEP_S = 2e-6
+
+
+def exact_time_step(t_ref: float, step: float = TIME_STEP_S) -> float:
+    """A step close to ``step`` that moves a stamp near ``t_ref`` exactly: a
+    whole number of the float spacing there. At epoch stamps (1.7e9 s, a
+    spacing of 0.24 us) ``t + 2e-6`` moves a stamp by 1.907e-6 s, and a
+    difference divided by 2e-6 would come out 4.6 % low."""
+    spacing = float(np.spacing(abs(t_ref))) if math.isfinite(t_ref) else 0.0
+    if spacing <= 0.0:
+        return step
+    return max(1, round(step / spacing)) * spacing
 
 
 def _touch_down_time(
