@@ -31,7 +31,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -108,29 +108,46 @@ class ForceBridge:
         ``data``, received at ``receive_s`` (the node's clock), completes.
 
         The parser confirms a frame only when the bytes after it have come,
-        often with the next chunk; the clock's bound for the chunk's last
-        sample is the receive time of the chunk that held that frame's last
-        byte (a burst's newest frame would otherwise count as a burst
-        interval late)."""
-        self._arrivals.append((self.parser.bytes_fed + len(data), float(receive_s)))
+        often with the next chunk; the clock's bound for a sample is the
+        receive time of the chunk that held its frame's last byte (a burst's
+        newest frame would otherwise count as a burst interval late)."""
+        return self.receive_chunks(((data, receive_s),))
+
+    def receive_chunks(self, chunks: Sequence[tuple[bytes, float]]) -> np.ndarray:
+        """:meth:`receive` of several chunks, in order, each with its own
+        receive time, in one pass: the same rows, and the clock gets the
+        same bound from every chunk (the last sample each one completed), at
+        the cost of one call instead of one per chunk."""
+        offset = self.parser.bytes_fed
+        for data, receive_s in chunks:
+            offset += len(data)
+            self._arrivals.append((offset, float(receive_s)))
+        data = chunks[0][0] if len(chunks) == 1 else b"".join(d for d, _ in chunks)
         frames = self.parser.feed(data)
         ends = self.parser.sample_ends
         if ends:
             while len(self._arrivals) > 1 and self._arrivals[0][0] < ends[0]:
                 self._arrivals.popleft()  # chunks before this feed's first sample
-        return self._rows(frames, receive_s, self._arrived_by)
+        return self._rows(frames, float(chunks[-1][1]), self._arrival_bounds)
 
-    def _arrived_by(self, k: int) -> float | None:
-        """Receive time of the chunk that held the last byte of the k-th
-        sample frame of the last feed (None if not known)."""
+    def _arrival_bounds(self, start: int, n: int) -> tuple[tuple[int, float], ...]:
+        """(k - start, receive time) for the last of samples start..n-1 of
+        the last feed that each kept chunk completed: the chunk that held
+        that frame's last byte arrived by then (earlier samples of the same
+        chunk give looser bounds)."""
         ends = self.parser.sample_ends
-        if not -len(ends) <= k < len(ends):
-            return None
-        end = ends[k]
+        n = min(n, len(ends))
+        bounds: dict[int, float] = {}
+        j = start
         for chunk_end, chunk_s in self._arrivals:
-            if chunk_end >= end:
-                return chunk_s
-        return None
+            while j < n and ends[j] <= chunk_end:
+                j += 1
+            if j > start:
+                k = j - 1 - start
+                bounds[k] = min(bounds.get(k, math.inf), chunk_s)
+            if j >= n:
+                break
+        return tuple(bounds.items())
 
     def port_closed(self, receive_s: float) -> np.ndarray:
         """The port closed or vanished: the rows of what is left in the
@@ -162,7 +179,7 @@ class ForceBridge:
         self,
         frames: list,
         receive_s: float,
-        arrived_by: Callable[[int], float | None] | None = None,
+        bounds_of: Callable[[int, int], tuple[tuple[int, float], ...]] | None = None,
     ) -> np.ndarray:
         samples = [s for s in map(self.unwrap.push, frames) if s is not None]
         if not samples:
@@ -193,16 +210,11 @@ class ForceBridge:
                 self._shift += self._missing_by_clock(receive_s, behind)
             index[k] = sample.index + self._shift
         self._after_gap = False
-        # The clock's bounds of the last stretch: its first sample too (a
-        # burst's newest frame, confirmed only now but carried by an earlier
-        # chunk: the tightest bound), each at the chunk that carried it.
-        arrived = []
-        if arrived_by is not None:
-            for k in {start, n - 1}:
-                arrived_s = arrived_by(k)
-                if arrived_s is not None:
-                    arrived.append((k - start, arrived_s))
-        stamps[start:] = self._stamp(t_us[start:], receive_s, tuple(arrived))
+        # The clock's bounds of the last stretch, each sample at the chunk
+        # that carried it (its first sample too: a burst's newest frame,
+        # confirmed only now but carried by an earlier chunk).
+        arrived = bounds_of(start, n) if bounds_of is not None else ()
+        stamps[start:] = self._stamp(t_us[start:], receive_s, arrived)
 
         force = self.calibration.to_newtons(counts)
         flags = np.where(ForceCalibration.at_rail(counts), int(ForceFlag.SATURATED), 0)

@@ -3,7 +3,12 @@
 The force bridge's transport. The reader thread opens the port (pyserial by
 default: a USB serial adapter, an Uno's /dev/ttyACM0 or the stand-in's
 pseudo-terminal all go the same way), reads whatever has arrived, stamps it
-with the receive time and hands it to ``on_data``. When the port cannot be
+with the receive time and hands it to ``on_data``. After each wake it waits
+``gather_s`` (a few milliseconds) and reads what came meanwhile, stamped
+apart, so the consumer takes a few frames per call instead of one burst
+(at 1 kHz a wake per USB burst costs more than the frames' parsing); the
+first read of each wake, which returns as the bytes arrive, keeps its
+tight receive time. When the port cannot be
 opened or a read fails (the cable was pulled, the device node vanished), it
 closes the port, says so once through ``on_state`` and tries again every
 ``retry_period_s`` until it opens again.
@@ -62,8 +67,10 @@ def pyserial_opener(port: str, baud: int, read_timeout_s: float = 0.05) -> Calla
 class SerialLink:
     """Reads a serial port in a thread and reopens it after it vanishes.
 
-    - ``on_data(data, receive_s)``: bytes as they arrive, with ``clock()``
-      taken right after the read returned;
+    - ``on_data(chunks)``: the bytes of one wake, as (data, receive_s)
+      chunks in order, each with ``clock()`` taken right after its read
+      returned: what had arrived when the reader woke, then what came
+      within ``gather_s`` after (0: one chunk per wake);
     - ``on_state(state, message)``: the link opened, was lost, or could not
       be opened (once per outage, not at every retry);
     - ``on_closed(receive_s)``: the port closed (before ``on_state`` says
@@ -76,13 +83,14 @@ class SerialLink:
         self,
         opener: Callable[[], SerialPort],
         *,
-        on_data: Callable[[bytes, float], None],
+        on_data: Callable[[list[tuple[bytes, float]]], None],
         on_state: Callable[[LinkState, str], None],
         on_closed: Callable[[float], None] = lambda receive_s: None,
         clock: Callable[[], float] = time.time,
         retry_period_s: float = 1.0,
         name: str = "serial",
         rt_priority: int = 0,
+        gather_s: float = 0.004,
     ) -> None:
         self._opener = opener
         self._on_data = on_data
@@ -94,6 +102,9 @@ class SerialLink:
         if not 0 <= rt_priority <= 99:
             raise ValueError(f"rt_priority must be 0 (off) or 1..99, got {rt_priority}")
         self.rt_priority = rt_priority
+        if not 0.0 <= gather_s <= 0.05:
+            raise ValueError(f"gather_s must be 0 to 0.05 s, got {gather_s}")
+        self.gather_s = gather_s
         #: why the reader runs at normal priority although asked otherwise, or ""
         self.priority_warning = ""
         self.state = LinkState.WAITING
@@ -162,9 +173,14 @@ class SerialLink:
                 waiting = port.in_waiting
                 if waiting:
                     data += port.read(waiting)
-                receive_s = self._clock()
-                self.bytes_read += len(data)
-                self._on_data(data, receive_s)
+                chunks = [(data, self._clock())]
+                if self.gather_s:
+                    time.sleep(self.gather_s)
+                    waiting = port.in_waiting
+                    if waiting:
+                        chunks.append((port.read(waiting), self._clock()))
+                self.bytes_read += sum(len(chunk) for chunk, _ in chunks)
+                self._on_data(chunks)
         except (OSError, ValueError) as exc:
             return _reason(exc)
         return None

@@ -232,9 +232,9 @@ class ForceBridgeNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _on_data(self, data: bytes, receive_s: float) -> None:
+    def _on_data(self, chunks: list[tuple[bytes, float]]) -> None:
         with self._lock:
-            rows = self.bridge.receive(data, receive_s)
+            rows = self.bridge.receive_chunks(chunks)
             self._keep(rows)
             if self._tare is not None and self._tare.done:
                 self._tare = None
