@@ -68,6 +68,7 @@ from legdrop_daq.nodes.params import (
     declare_string,
     warn_unknown_parameters,
 )
+from legdrop_daq.nodes.periodic import Periodic
 from legdrop_daq.nodes.sensor_streams import sensor_streams
 
 #: Batches one drain publishes at most; a backlog goes out over several drains
@@ -232,7 +233,17 @@ class EncoderNode(Node):
         self._joint_state, self._diagnostics = streams.dashboard, streams.diagnostics
         self.create_service(Trigger, "~/zero", self._zero)
         self.add_on_set_parameters_callback(self._check_parameters)
-        self.create_timer(batch_period_s, self._drain)
+        self._work_lock = threading.Lock()
+        # The drain every 10 ms runs in a thread of its own (the executor
+        # waking for it would cost more than the batch, nodes.periodic); what
+        # the executor's callbacks share with it is guarded by _work_lock.
+        self._drainer = Periodic(
+            batch_period_s,
+            self._drain,
+            on_error=self._drain_failed,
+            lock=self._work_lock,
+            name="encoder-drain",
+        )
         # The joint state goes out from the drain when it is due: a timer of
         # its own would wake the executor as often again.
         self._joint_state_period_s = 1.0 / dashboard_rate_hz if dashboard_rate_hz > 0 else 0.0
@@ -246,6 +257,7 @@ class EncoderNode(Node):
             f" (frame: {info.position_format.nbits} bits, word shifted by"
             f" {info.position_format.shift}), sampler pid {info.pid}"
         )
+        self._drainer.start()
 
     # -- signals: stop at the next drain, with the context still valid -----
 
@@ -285,6 +297,12 @@ class EncoderNode(Node):
                 self._joint_state_due = max(self._joint_state_due + self._joint_state_period_s, now)
                 self._publish_joint_state()
         self._check_sampler()
+
+    def _drain_failed(self, exc: BaseException) -> None:
+        self._error = f"draining the sampler failed: {type(exc).__name__}: {exc}"
+        self.get_logger().error(self._error)
+        if not self.finished.done():
+            self.finished.set_result(False)
 
     def _check_sampler(self) -> None:
         for kind, payload in self.sampler.messages():
@@ -352,6 +370,10 @@ class EncoderNode(Node):
         self._joint_state.publish(msg)
 
     def _publish_diagnostics(self) -> None:
+        with self._work_lock:
+            self._publish_diagnostics_locked()
+
+    def _publish_diagnostics_locked(self) -> None:
         if self.finished.done():
             return
         seq, _, frame, skipped = self.sampler.magnitude()
@@ -412,7 +434,8 @@ class EncoderNode(Node):
         self._diagnostics.publish(array)
 
     def _zero(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        zero = self.pipeline.last_strip_m
+        with self._work_lock:
+            zero = self.pipeline.last_strip_m
         if zero is None:
             response.success, response.message = False, "no valid reading yet"
             return response
@@ -423,6 +446,7 @@ class EncoderNode(Node):
         return response
 
     def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        # (no _work_lock: the drain reads each of the two once per batch)
         fixed = {"zero_offset_m", "direction"}
         for p in parameters:
             if p.name not in fixed:
@@ -443,6 +467,7 @@ class EncoderNode(Node):
 
     def finish(self) -> int:
         """Stop the sampler, publish the rest, say what was published; exit status."""
+        self._drainer.stop()
         if not self.finished.done():
             self.finished.set_result(True)  # the timers stand still from here
         result = self.sampler.stop()
@@ -467,6 +492,9 @@ class EncoderNode(Node):
         return 0
 
     def destroy_node(self) -> None:
+        drainer = getattr(self, "_drainer", None)
+        if drainer is not None:
+            drainer.stop()
         sampler = getattr(self, "sampler", None)
         if sampler is not None:
             sampler.close()

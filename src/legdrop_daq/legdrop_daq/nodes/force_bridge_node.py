@@ -63,6 +63,7 @@ from legdrop_daq.nodes.params import (
     declare_string,
     warn_unknown_parameters,
 )
+from legdrop_daq.nodes.periodic import Periodic
 from legdrop_daq.nodes.sensor_streams import sensor_streams
 
 _CALIBRATION = ("newtons_per_volt", "zero_n", "adc_reference_v")
@@ -166,7 +167,11 @@ class ForceBridgeNode(Node):
         self.create_service(Trigger, "~/tare", self._on_tare)
         self.add_on_set_parameters_callback(self._check_change)
         self.add_post_set_parameters_callback(self._apply_change)
-        self.create_timer(batch_period_s, self._publish_batch)
+        # every 10 ms: a thread of its own, the executor waking for it would
+        # cost more than the batch (nodes.periodic)
+        self._batcher = Periodic(
+            batch_period_s, self._publish_batch, on_error=self._batches_failed, name="force-batches"
+        )
         self.create_timer(_DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
         self.link = SerialLink(
@@ -185,6 +190,7 @@ class ForceBridgeNode(Node):
             f" reference {calibration.adc_reference_v:g} V"
         )
         self.link.start()
+        self._batcher.start()
 
     # -- parameters ------------------------------------------------------
 
@@ -294,6 +300,12 @@ class ForceBridgeNode(Node):
                 f" {self._link_message}"
             )
             self.exit_status = 1
+            self.finished.set_result(True)
+
+    def _batches_failed(self, exc: BaseException) -> None:
+        self.get_logger().error(f"publishing batches failed: {type(exc).__name__}: {exc}")
+        self.exit_status = 1
+        if not self.finished.done():
             self.finished.set_result(True)
 
     def _publish_wrench(self, stamp_s: float, force_n: float) -> None:
@@ -406,6 +418,7 @@ class ForceBridgeNode(Node):
     # -- end -----------------------------------------------------------------
 
     def finish(self) -> int:
+        self._batcher.stop()
         self.link.stop()
         with self._lock:
             rows, self._rows = self._rows, []
@@ -420,6 +433,15 @@ class ForceBridgeNode(Node):
                     file=sys.stderr,
                 )
         return self.exit_status
+
+    def destroy_node(self) -> None:
+        batcher = getattr(self, "_batcher", None)
+        if batcher is not None:
+            batcher.stop()
+        link = getattr(self, "link", None)
+        if link is not None:
+            link.stop()
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
