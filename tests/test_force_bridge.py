@@ -89,6 +89,55 @@ def test_a_bursts_newest_frame_is_bounded_by_the_chunk_it_arrived_in():
     assert np.percentile(error[settled], 99) < 20e-6  # (up to a burst interval if bounded late)
 
 
+def test_a_wake_gathered_with_what_came_after_it_keeps_the_stamps_and_the_rows():
+    # The serial reader's way (force.serial_link): woken by a burst, it reads
+    # it at once, waits GATHER and reads what came meanwhile, stamped then
+    # (late for those bursts by up to GATHER), and hands both chunks over in
+    # one call. The rows are those of one call per burst; the stamps as
+    # close to the truth: the first chunk of each wake keeps a tight bound.
+    gather = 4e-3
+    rng = np.random.default_rng(5)
+    host0 = 50.0
+    t_us = np.arange(0, 20_000_000, 1000)
+    per_burst, bursts = ForceBridge(CAL), []
+    latency = per_burst.latency_s
+    sent, now = 0, host0 + 0.01
+    while sent < len(t_us):
+        now += rng.uniform(1e-3, 4e-3)  # the emulated bench's stand-in
+        due = int(np.searchsorted(t_us, (now - host0 - latency) * 1e6, side="right"))
+        if due > sent:
+            data = b"".join(
+                encode_frame(TYPE_SAMPLE, k & 0xFFFF, int(t_us[k]), 200 + k % 50)
+                for k in range(sent, due)
+            )
+            bursts.append((data, now))
+            sent = due
+    expected = np.vstack([per_burst.receive(data, at) for data, at in bursts])
+
+    gathered, rows, b = ForceBridge(CAL), [], 0
+    while b < len(bursts):
+        woken = bursts[b][1]
+        chunks = [bursts[b]]
+        b += 1
+        late = b
+        while b < len(bursts) and bursts[b][1] <= woken + gather:
+            b += 1
+        if b > late:
+            chunks.append((b"".join(d for d, _ in bursts[late:b]), woken + gather + 50e-6))
+        rows.append(gathered.receive_chunks(chunks))
+    table = np.vstack(rows)
+    assert len(rows) < 0.7 * len(bursts)
+    np.testing.assert_array_equal(
+        table[:, [INDEX, VALUE, FLAGS]], expected[:, [INDEX, VALUE, FLAGS]]
+    )
+    truth = host0 + t_us[table[:, INDEX].astype(int)] * 1e-6
+    error = table[:, STAMP] - truth
+    settled = table[:, STAMP] > host0 + 5.0
+    assert np.all(error[settled] > -1e-6)
+    assert np.percentile(error[settled], 99) < 20e-6
+    assert np.abs(error[settled]).max() < 50e-6
+
+
 def test_after_the_port_was_away_the_first_sample_is_flagged():
     bridge = ForceBridge(CAL)
     first = feed(bridge, frames(list(range(10)), [200] * 10), 10.0)  # then the port closed
