@@ -367,3 +367,36 @@ def test_numeric_orifice_is_kept_as_text():
 def test_bad_condition_is_refused_with_a_reason(text, pattern):
     with pytest.raises(ConditionError, match=pattern):
         parse_condition(text)
+
+
+@pytest.mark.parametrize(
+    ("column", "value", "why"),
+    [
+        (contract.INDEX, -1.0, "negative index"),
+        (contract.INDEX, 2.5, "fractional index"),
+        (contract.INDEX, 2.0**53, "index past float64's integers"),
+        (contract.INDEX, math.nan, "NaN index"),
+        (contract.STAMP, math.inf, "infinite stamp"),
+        (contract.FLAGS, 0.5, "fractional flags"),
+        (contract.FLAGS, -1.0, "negative flags"),
+        (contract.FLAGS, float(1 << 20), "unknown flag bit"),
+        (contract.FLAGS, math.nan, "NaN flags"),
+        (contract.VALUE, math.nan, "NaN value in an unflagged sample"),
+    ],
+)
+@pytest.mark.parametrize("row", [0, 37, 79])
+def test_a_batch_with_one_bad_field_anywhere_is_refused(column, value, why, row):
+    # each defect by the rules of BatchStream, in any row of a full-size batch
+    table = encoder_table(n=80)
+    table[row, contract.FLAGS] = 0.0  # an unflagged sample, then its defect
+    table[row, column] = value
+    with pytest.raises(BatchError):
+        ENCODER.check(table)
+
+
+def test_a_batch_at_the_edges_of_the_rules_is_taken():
+    table = encoder_table(n=80)
+    table[-1, contract.INDEX] = 2.0**53 - 1  # the largest exact index
+    table[5, contract.FLAGS] = float(int(EncoderFlag.PARITY_ERROR) | int(EncoderFlag.LATE))
+    table[5, contract.VALUE] = math.nan  # allowed: the sample is flagged
+    assert ENCODER.check(table) is not None

@@ -253,14 +253,16 @@ class BatchStream(TableLayout):
                 return False
             if not np.isfinite(arr[:, [INDEX, STAMP, FLAGS]]).all():
                 return False
-        index, flags = arr[:, INDEX], arr[:, FLAGS]
+        # index and flags together (columns 0 and 3: a view), as few passes as can be
+        whole = arr[:, INDEX : FLAGS + 1 : FLAGS - INDEX]
         with np.errstate(invalid="ignore"):  # (out of int64's range: refused below)
-            ints, bits = index.astype(np.int64), flags.astype(np.int64)
-        if not (np.array_equal(ints, index) and np.array_equal(bits, flags)):
+            ints = whole.astype(np.int64)
+        if not (ints == whole).all():
             return False
-        if ints.min() < 0 or ints.max() >= _INDEX_LIMIT:
+        # a negative flag field has unknown bits: refused as a negative index is
+        if ints.min() < 0 or ints[:, 0].max() >= _INDEX_LIMIT:
             return False
-        return not (bits & ~self.known_flags).any()  # negative flags have unknown bits too
+        return not (ints[:, 1] & ~self.known_flags).any()
 
     def _explain(self, arr: np.ndarray) -> None:
         """Raise the BatchError that says which row and column is wrong, if any."""
