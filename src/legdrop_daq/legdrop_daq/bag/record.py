@@ -69,9 +69,6 @@ _QUIET_S = 0.3
 _DRAIN_MAX_S = 5.0
 #: An idle writer syncs the bag this often (so that it holds what came).
 _IDLE_SYNC_S = 0.05
-#: The writer takes what has queued at most this often: a wake per message
-#: (some 400 a second) costs more than storing it.
-_WRITE_PERIOD_S = 0.01
 
 
 def message_class(msgtype: str) -> Any:
@@ -195,44 +192,31 @@ class RecorderNode(Node):
             try:
                 item = self._queue.get(timeout=_IDLE_SYNC_S)
             except queue.Empty:
-                try:
-                    bag.sync_if_due()
-                except BagFullError as exc:
-                    self.full = str(exc)
-                except Exception as exc:  # the writer must not die silently
-                    self.full = f"{bag.path}: cannot write ({type(exc).__name__}: {exc})"
-                continue
-            # what has queued since, in order; then a pause to let more queue
-            while item is not None:
-                self._store(bag, item)
-                try:
-                    item = self._queue.get_nowait()
-                except queue.Empty:
-                    break
-            else:
-                return
-            time.sleep(_WRITE_PERIOD_S)
-
-    def _store(self, bag: BagWriter, item: tuple[str, int, bytes]) -> None:
-        try:
-            topic, stamp_ns, data = item
-            if self.full is not None:
-                self.not_stored[topic] += 1
+                item = ()
+            if item is None:
                 return
             try:
-                bag.write_raw(topic, stamp_ns, data)
-            except BagFullError:
-                self.not_stored[topic] += 1
-                raise
-            check = self.checks.get(topic)
-            if check is not None:
-                warning = check.update(data)
-                if warning:
-                    self.get_logger().warning(warning)
-        except BagFullError as exc:
-            self.full = str(exc)
-        except Exception as exc:  # the writer must not die silently
-            self.full = f"{bag.path}: cannot write ({type(exc).__name__}: {exc})"
+                if not item:
+                    bag.sync_if_due()
+                    continue
+                topic, stamp_ns, data = item
+                if self.full is not None:
+                    self.not_stored[topic] += 1
+                    continue
+                try:
+                    bag.write_raw(topic, stamp_ns, data)
+                except BagFullError:
+                    self.not_stored[topic] += 1
+                    raise
+                check = self.checks.get(topic)
+                if check is not None:
+                    warning = check.update(data)
+                    if warning:
+                        self.get_logger().warning(warning)
+            except BagFullError as exc:
+                self.full = str(exc)
+            except Exception as exc:  # the writer must not die silently
+                self.full = f"{bag.path}: cannot write ({type(exc).__name__}: {exc})"
 
     # -- stopping --------------------------------------------------------------
 
