@@ -19,7 +19,12 @@ import numpy as np
 
 from legdrop_analysis.filters import moving_average
 from legdrop_analysis.touch_down import extrapolate_start
-from legdrop_analysis.work_loop import WorkLoopError, compute_work_loop, merged_knots
+from legdrop_analysis.work_loop import (
+    WorkLoopError,
+    compute_work_loop,
+    end_knots,
+    merged_knots,
+)
 
 
 def _increasing(t: np.ndarray) -> bool:
@@ -110,20 +115,9 @@ class LoopEnergies:
             f_td = extrapolate_start(tf, fs, t_td, self.n_extrapolate)
         else:
             f_td = float(self.force_touch_down)
-        slope_end = (ce[-1] - ce[-2]) / (te[-1] - te[-2])
-        c_end = float(ce[-1] + slope_end * (t_end - te[-1]))
-        if self.lifted_off:
-            f_end = 0.0
-        else:
-            f_end = (
-                float(fs[-1])
-                if len(fs) == 1
-                else float(fs[-1] + (fs[-1] - fs[-2]) / (tf[-1] - tf[-2]) * (t_end - tf[-1]))
-            )
-        ct = np.concatenate(([t_td], te, [t_end]))
-        cv = np.concatenate(([0.0], ce, [c_end]))
-        ft = np.concatenate(([t_td], tf, [t_end]))
-        fv = np.concatenate(([f_td], fs, [f_end]))
+        ct, cv, ft, fv = end_knots(
+            te, ce, tf, fs, t_touch_down=t_td, f_td=f_td, t_end=t_end, lifted_off=self.lifted_off
+        )
         # (the contact's own stamps were checked; moved ones are checked there)
         same = te_all is self._te and tf_all is self._tf
         _, c, f = merged_knots(ct, cv, ft, fv, increasing=same)

@@ -136,6 +136,32 @@ def merged_knots(
     return t, c, f
 
 
+def end_knots(
+    te: np.ndarray, ce: np.ndarray, tf: np.ndarray, fs: np.ndarray, *,
+    t_touch_down: float, f_td: float, t_end: float, lifted_off: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Each signal's knots with the contact's end points (times and values of
+    the compression, then of the force): compression 0 and the force's right
+    limit ``f_td`` at touch-down; at ``t_end`` the compression on the line
+    through its last two samples and the force 0 after a lift-off, else on
+    the line through its last two."""
+    slope_end = (ce[-1] - ce[-2]) / (te[-1] - te[-2])
+    c_end = float(ce[-1] + slope_end * (t_end - te[-1]))
+    if lifted_off:
+        f_end = 0.0
+    else:
+        f_end = (
+            float(fs[-1])
+            if len(fs) == 1
+            else float(fs[-1] + (fs[-1] - fs[-2]) / (tf[-1] - tf[-2]) * (t_end - tf[-1]))
+        )
+    ct = np.concatenate(([t_touch_down], te, [t_end]))
+    cv = np.concatenate(([0.0], ce, [c_end]))
+    ft = np.concatenate(([t_touch_down], tf, [t_end]))
+    fv = np.concatenate(([f_td], fs, [f_end]))
+    return ct, cv, ft, fv
+
+
 def compute_work_loop(
     t_enc: np.ndarray,
     y_enc: np.ndarray,
@@ -184,24 +210,10 @@ def compute_work_loop(
         f_td = extrapolate_start(tf, fs, t_touch_down, n_extrapolate)
     else:
         f_td = float(force_touch_down)
-
-    # c at t_end: straight line through the last two position samples.
-    slope_end = (ce[-1] - ce[-2]) / (te[-1] - te[-2])
-    c_end = float(ce[-1] + slope_end * (t_end - te[-1]))
-    if lifted_off:
-        f_end = 0.0
-    else:
-        f_end = (
-            float(fs[-1])
-            if len(fs) == 1
-            else float(fs[-1] + (fs[-1] - fs[-2]) / (tf[-1] - tf[-2]) * (t_end - tf[-1]))
-        )
-
-    # Knots of each signal, including the end points.
-    ct = np.concatenate(([t_touch_down], te, [t_end]))
-    cv = np.concatenate(([0.0], ce, [c_end]))
-    ft = np.concatenate(([t_touch_down], tf, [t_end]))
-    fv = np.concatenate(([f_td], fs, [f_end]))
+    ct, cv, ft, fv = end_knots(
+        te, ce, tf, fs, t_touch_down=t_touch_down, f_td=f_td, t_end=t_end, lifted_off=lifted_off
+    )
+    c_end = float(cv[-1])
     # Merged time base (stamps of both streams are distinct in practice;
     # an exact coincidence is one knot).
     t, c, f = merged_knots(ct, cv, ft, fv)
