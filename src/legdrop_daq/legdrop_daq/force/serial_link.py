@@ -3,12 +3,12 @@
 The force bridge's transport. The reader thread opens the port (pyserial by
 default: a USB serial adapter, an Uno's /dev/ttyACM0 or the stand-in's
 pseudo-terminal all go the same way), reads whatever has arrived, stamps it
-with the receive time and hands it to ``on_data``. After each wake it waits
-``gather_s`` (a few milliseconds) and reads what came meanwhile, stamped
-apart, so the consumer takes a few frames per call instead of one burst
-(at 1 kHz a wake per USB burst costs more than the frames' parsing); the
-first read of each wake, which returns as the bytes arrive, keeps its
-tight receive time. When the port cannot be
+with the receive time and hands it to ``on_data``. With ``gather_s`` > 0 it
+waits that long after each wake and reads what came meanwhile, stamped
+apart, so that the consumer takes a few frames per call (cheaper at 1 kHz);
+it is off by default: bytes that arrive during the wait are lost if the
+device goes before it ends (a hung-up port discards its input), where
+read at once they are delivered. When the port cannot be
 opened or a read fails (the cable was pulled, the device node vanished), it
 closes the port, says so once through ``on_state`` and tries again every
 ``retry_period_s`` until it opens again.
@@ -90,7 +90,7 @@ class SerialLink:
         retry_period_s: float = 1.0,
         name: str = "serial",
         rt_priority: int = 0,
-        gather_s: float = 0.004,
+        gather_s: float = 0.0,
     ) -> None:
         self._opener = opener
         self._on_data = on_data
@@ -163,27 +163,36 @@ class SerialLink:
         self.state = LinkState.STOPPED
 
     def _read(self, port: SerialPort) -> str | None:
-        """Read until stopped (None) or the port fails (the reason)."""
+        """Read until stopped (None) or the port fails (the reason). What was
+        read before a failure (the device's last frames before it went) is
+        handed on first."""
+        chunks: list[tuple[bytes, float]] = []
         try:
             port.reset_input_buffer()  # bytes from before we listened
             while not self._stop.is_set():
                 data = port.read(1)  # returns after the read timeout if nothing came
                 if not data:
                     continue
+                chunks = [(data, self._clock())]
                 waiting = port.in_waiting
                 if waiting:
-                    data += port.read(waiting)
-                chunks = [(data, self._clock())]
+                    chunks = [(data + port.read(waiting), self._clock())]
                 if self.gather_s:
                     time.sleep(self.gather_s)
                     waiting = port.in_waiting
                     if waiting:
                         chunks.append((port.read(waiting), self._clock()))
-                self.bytes_read += sum(len(chunk) for chunk, _ in chunks)
-                self._on_data(chunks)
+                self._deliver(chunks)
+                chunks = []
         except (OSError, ValueError) as exc:
+            self._deliver(chunks)
             return _reason(exc)
         return None
+
+    def _deliver(self, chunks: list[tuple[bytes, float]]) -> None:
+        if chunks:
+            self.bytes_read += sum(len(chunk) for chunk, _ in chunks)
+            self._on_data(chunks)
 
 
 _HINTS = {
