@@ -171,6 +171,49 @@ def _key(result: DropResult) -> tuple[str, str]:
     return (str(result.figures.get("setup") or ""), str(result.figures.get("orifice") or ""))
 
 
+def _first_contacts_by_setup(
+    results: list[DropResult], include_flagged: bool
+) -> tuple[dict[tuple[str, str], list[DropResult]], dict[tuple[str, str], list[str]]]:
+    """First contacts with a loop grouped by (setup, orifice), in first-seen
+    order, and per group the drops left out for incomplete samples (with why)."""
+    groups: dict[tuple[str, str], list[DropResult]] = {}
+    left_out: dict[tuple[str, str], list[str]] = {}
+    for r in results:
+        if r.bounce == 0 and r.loop is not None:
+            groups.setdefault(_key(r), [])
+            if r.counted(include_flagged):
+                groups[_key(r)].append(r)
+            else:
+                why = r.figures.get("samples_incomplete_why") or "incomplete samples"
+                left_out.setdefault(_key(r), []).append(
+                    f"drop {r.index} ({r.figures.get('mode')}): {why}"
+                )
+    return groups, left_out
+
+
+def _slow_loops_cut_at(
+    slow: list[DropResult], c_star: float | None, warnings: list[str]
+) -> list[float]:
+    """Each slow loop's energy cut at the free drops' mean compression c*; a
+    slow drop that did not reach c* is left out with a warning."""
+    cuts: list[float] = []
+    if c_star is None:
+        if slow:
+            warnings.append("slow drops but no free drop: no c* to cut the slow loops at")
+        return cuts
+    for r in slow:
+        assert r.loop is not None
+        value = cut_loop(r.loop.compression_m, r.loop.force_n, c_star)
+        if value is None:
+            warnings.append(
+                f"slow drop {r.index} reached {r.figures['max_compression_m'] * 1e3:.2f}"
+                f" mm, less than c* = {c_star * 1e3:.2f} mm: left out of E_cfriction"
+            )
+        else:
+            cuts.append(value)
+    return cuts
+
+
 def compose(
     results: Iterable[DropResult],
     spring_only: str = SPRING_ONLY,
@@ -185,18 +228,7 @@ def compose(
     results = list(results)
     names = list(recordings) if recordings is not None else [""] * len(results)
     recording_of = {id(r): name for r, name in zip(results, names, strict=True)}
-    groups: dict[tuple[str, str], list[DropResult]] = {}
-    left_out: dict[tuple[str, str], list[str]] = {}
-    for r in results:
-        if r.bounce == 0 and r.loop is not None:
-            groups.setdefault(_key(r), [])
-            if r.counted(include_flagged):
-                groups[_key(r)].append(r)
-            else:
-                why = r.figures.get("samples_incomplete_why") or "incomplete samples"
-                left_out.setdefault(_key(r), []).append(
-                    f"drop {r.index} ({r.figures.get('mode')}): {why}"
-                )
+    groups, left_out = _first_contacts_by_setup(results, include_flagged)
     rows: list[SetupComposition] = []
     for (setup, orifice), drops in groups.items():
         free = [r for r in drops if r.figures["mode"] == "free" and r.figures["lifted_off"]]
@@ -207,20 +239,7 @@ def compose(
             [(recording_of[id(r)], shared_lag_part(r)) for r in free],
         )
         c_star = float(np.mean([r.figures["max_compression_m"] for r in free])) if free else None
-        cuts: list[float] = []
-        if c_star is not None:
-            for r in slow:
-                assert r.loop is not None
-                value = cut_loop(r.loop.compression_m, r.loop.force_n, c_star)
-                if value is None:
-                    warnings.append(
-                        f"slow drop {r.index} reached {r.figures['max_compression_m'] * 1e3:.2f}"
-                        f" mm, less than c* = {c_star * 1e3:.2f} mm: left out of E_cfriction"
-                    )
-                else:
-                    cuts.append(value)
-        elif slow:
-            warnings.append("slow drops but no free drop: no c* to cut the slow loops at")
+        cuts = _slow_loops_cut_at(slow, c_star, warnings)
         rows.append(
             SetupComposition(
                 setup,

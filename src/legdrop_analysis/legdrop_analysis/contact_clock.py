@@ -60,14 +60,11 @@ def across_contact(
         return before
     after = _read_after(before, t, y, settings)
     if after.reason == NOT_READ:
-        return replace(
-            before, source=f"{before.source}, {MOVED}",
-            warning=_join(before.warning, (
-                "the clock before touch-down does not read the flight after lift-off: the"
-                " encoder clock moved within the contact; its positions timed by the clock"
-                " before it"
-            )),
-        )  # fmt: skip
+        return _moved(
+            before,
+            "the clock before touch-down does not read the flight after lift-off: the"
+            " encoder clock moved within the contact",
+        )
     if after.hold is not True:
         why = after.reason or "it shows no sample-and-hold"
         return replace(before, source=f"{before.source}, flight after not read ({why})")
@@ -86,23 +83,18 @@ def across_contact(
     sigma = math.sqrt(moved2 + phases2)
     slip_us = (predicted - count) / rate_b * 1e6
     if CONNECT_SIGMAS * sigma >= 0.5:
-        return replace(
-            before, source=f"{before.source}, {MOVED}",
-            warning=_join(before.warning, (
-                f"the encoder clock's samples cannot be counted across the contact (known to"
-                f" {sigma / rate_b * 1e6:.0f} us): its positions timed by the clock before it"
-            )),
-        )  # fmt: skip
+        return _moved(
+            before,
+            f"the encoder clock's samples cannot be counted across the contact (known to"
+            f" {sigma / rate_b * 1e6:.0f} us)",
+        )
     if abs(predicted - count) > CONNECT_SIGMAS * sigma + STAMP_SLACK_S * rate_b:
-        return replace(
-            before, source=f"{before.source}, {MOVED}",
-            warning=_join(before.warning, (
-                f"the flight after lift-off puts the encoder clock {slip_us:+.1f} us from the"
-                f" clock before touch-down (it allows {CONNECT_SIGMAS * sigma / rate_b * 1e6:.1f}"
-                " us): the clock moved within the contact; its positions timed by the clock"
-                " before it"
-            )),
-        )  # fmt: skip
+        return _moved(
+            before,
+            f"the flight after lift-off puts the encoder clock {slip_us:+.1f} us from the"
+            f" clock before touch-down (it allows {CONNECT_SIGMAS * sigma / rate_b * 1e6:.1f}"
+            " us): the clock moved within the contact",
+        )
     # The flight after's phase corrects the prediction as far as the clock
     # may have moved against how well the two phases are read (a steady
     # clock tracked over many flights is not pulled by one short flight),
@@ -134,6 +126,15 @@ def across_contact(
     return replace(
         before, phase_std_s=phase_std, drift_hz_per_s=drift, drift_std_hz_per_s=drift_std,
         source=f"{before.source}, across the contact", warning=_unslipped(before.warning),
+    )  # fmt: skip
+
+
+def _moved(before: ClockEstimate, what: str) -> ClockEstimate:
+    """``before`` kept for the contact, its source and warning saying that the
+    clock could not be followed across it (``what``: why)."""
+    return replace(
+        before, source=f"{before.source}, {MOVED}",
+        warning=_join(before.warning, f"{what}; its positions timed by the clock before it"),
     )  # fmt: skip
 
 

@@ -53,6 +53,11 @@ __all__ = [
     "spi_master_transfer",
 ]
 
+#: slack on the timing checks: edge times are sums of half periods on a
+#: monotonic clock that counts from boot, whose float spacing after days of
+#: uptime is tens of picoseconds (far below the chip's 500 ns limits)
+EDGE_SLACK_S = 1e-9
+
 
 @dataclass(frozen=True)
 class ChipStatus:
@@ -251,14 +256,14 @@ class EmulatedChip:
         level = int(bool(level))
         if level == self._clk:
             return
-        if self._csn == 0 and t - self._last_edge_at < 0.5 / as5311.MAX_CLOCK_HZ - 1e-12:
+        if self._csn == 0 and t - self._last_edge_at < 0.5 / as5311.MAX_CLOCK_HZ - EDGE_SLACK_S:
             self.timing_violations += 1  # clock faster than 1 MHz
         self._clk = level
         self._last_edge_at = t
         if self._csn:
             return
         if level == 0 and self._latched is None:
-            if t - self._csn_fell_at < as5311.CSN_TO_CLOCK_S - 1e-12:
+            if t - self._csn_fell_at < as5311.CSN_TO_CLOCK_S - EDGE_SLACK_S:
                 self.timing_violations += 1
             self._latched = self.word_at(t, magnitude=self._clk_at_csn == 0)
             self._frame = self._sent_bits(self._latched)
