@@ -34,8 +34,8 @@ test: setup
 	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 # The long checks (tests marked campaign, left out of `make test`): the
-# emulated bench's campaigns through the real nodes, the composition table
-# through the pipeline, the colcon install, the noisy many-drop means.
+# emulated bench's campaigns through the real nodes, composition tables over
+# simulated campaigns (the paper's through the pipeline), the colcon install, the noisy many-drop means.
 test-bench: setup
 	$(PY) -m pytest -m campaign $(PYTEST_ARGS)
 

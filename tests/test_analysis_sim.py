@@ -183,6 +183,7 @@ def _composition(config, setups, trials=4):
     return {row.setup: row for row in compose(results)}, truths
 
 
+@pytest.mark.campaign  # a composition table over simulated campaigns: make test-bench
 def test_composition_recovers_friction_impact_and_viscous_losses_within_2_mj():
     # massless foot: E_effective is within 1 % of the loop, so the composition
     # holds 2 mJ for each part
@@ -199,6 +200,7 @@ def test_composition_recovers_friction_impact_and_viscous_losses_within_2_mj():
         )
 
 
+@pytest.mark.campaign  # a composition table over simulated campaigns: make test-bench
 def test_composition_with_the_foot_recovers_friction_and_impact_within_2_mj():
     # With the foot the slow drops (on the pad, no impact) still give the knee
     # friction within 2 mJ. E_impact carries the mean error of the spring-only

@@ -141,7 +141,7 @@ def test_legdrop_record_killed_keeps_all_but_its_last_half_second(tmp_path, stor
         while not list(bag.glob("*.*")) and time.monotonic() < deadline:
             time.sleep(0.1)
         start = time.monotonic()
-        while time.monotonic() < start + 8.0 and pattern.poll() is None:
+        while time.monotonic() < start + 4.0 and pattern.poll() is None:
             time.sleep(0.1)
         killed_at = time.time_ns()
         recorder.kill()
@@ -173,7 +173,7 @@ def test_legdrop_record_killed_keeps_all_but_its_last_half_second(tmp_path, stor
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_a_full_file_system_ends_the_recording_in_one_line_with_the_bag_closed(tmp_path, storage):
-    limit = 3_000_000  # bytes: a few seconds of the pattern's streams
+    limit = 1_500_000  # bytes: a few seconds of the pattern's streams
     recorder, pattern, bag = record_under_pattern(
         tmp_path, "--storage", storage, prefix=("prlimit", f"--fsize={limit}")
     )
