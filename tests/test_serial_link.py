@@ -47,10 +47,7 @@ class VanishingPort:
 
 
 @pytest.mark.parametrize(("fail_at", "expected"), [(1, b"A"), (2, b"ABCD"), (3, b"ABCD")])
-@pytest.mark.parametrize("gather_s", [0.0, 0.004])
-def test_bytes_read_before_the_device_went_are_handed_on_before_the_loss(
-    fail_at, expected, gather_s
-):
+def test_bytes_read_before_the_device_went_are_handed_on_before_the_loss(fail_at, expected):
     got: list[bytes] = []
     lost = threading.Event()
 
@@ -61,7 +58,7 @@ def test_bytes_read_before_the_device_went_are_handed_on_before_the_loss(
     link = SerialLink(
         lambda: VanishingPort(b"A", b"BCD", fail_at),
         on_data=lambda chunks: got.extend(data for data, _ in chunks),
-        on_state=on_state, retry_period_s=10.0, gather_s=gather_s,
+        on_state=on_state, retry_period_s=10.0,
     )  # fmt: skip
     link.start()
     try:

@@ -3,12 +3,9 @@
 The force bridge's transport. The reader thread opens the port (pyserial by
 default: a USB serial adapter, an Uno's /dev/ttyACM0 or the stand-in's
 pseudo-terminal all go the same way), reads whatever has arrived, stamps it
-with the receive time and hands it to ``on_data``. With ``gather_s`` > 0 it
-waits that long after each wake and reads what came meanwhile, stamped
-apart, so that the consumer takes a few frames per call (cheaper at 1 kHz);
-it is off by default: bytes that arrive during the wait are lost if the
-device goes before it ends (a hung-up port discards its input), where
-read at once they are delivered. When the port cannot be
+with the receive time and hands it to ``on_data`` at once: a reader that
+waited to gather more per call would lose what came during the wait if the
+device went before it ended (a hung-up port discards its input). When the port cannot be
 opened or a read fails (the cable was pulled, the device node vanished), it
 closes the port, says so once through ``on_state`` and tries again every
 ``retry_period_s`` until it opens again.
@@ -69,8 +66,7 @@ class SerialLink:
 
     - ``on_data(chunks)``: the bytes of one wake, as (data, receive_s)
       chunks in order, each with ``clock()`` taken right after its read
-      returned: what had arrived when the reader woke, then what came
-      within ``gather_s`` after (0: one chunk per wake);
+      returned: what had arrived when the reader woke;
     - ``on_state(state, message)``: the link opened, was lost, or could not
       be opened (once per outage, not at every retry);
     - ``on_closed(receive_s)``: the port closed (before ``on_state`` says
@@ -90,7 +86,6 @@ class SerialLink:
         retry_period_s: float = 1.0,
         name: str = "serial",
         rt_priority: int = 0,
-        gather_s: float = 0.0,
     ) -> None:
         self._opener = opener
         self._on_data = on_data
@@ -102,9 +97,6 @@ class SerialLink:
         if not 0 <= rt_priority <= 99:
             raise ValueError(f"rt_priority must be 0 (off) or 1..99, got {rt_priority}")
         self.rt_priority = rt_priority
-        if not 0.0 <= gather_s <= 0.05:
-            raise ValueError(f"gather_s must be 0 to 0.05 s, got {gather_s}")
-        self.gather_s = gather_s
         #: why the reader runs at normal priority although asked otherwise, or ""
         self.priority_warning = ""
         self.state = LinkState.WAITING
@@ -177,11 +169,6 @@ class SerialLink:
                 waiting = port.in_waiting
                 if waiting:
                     chunks = [(data + port.read(waiting), self._clock())]
-                if self.gather_s:
-                    time.sleep(self.gather_s)
-                    waiting = port.in_waiting
-                    if waiting:
-                        chunks.append((port.read(waiting), self._clock()))
                 self._deliver(chunks)
                 chunks = []
         except (OSError, ValueError) as exc:
