@@ -31,6 +31,27 @@ def test_it_calls_the_work_until_stopped_and_not_after():
     assert periodic.calls == stopped
 
 
+def test_stop_returns_after_a_call_that_outlasts_its_wait():
+    # the node closes what the work uses once stop returns (the sampler's
+    # ring): a call held up past the join's timeout must be over by then
+    running = threading.Event()
+    log = []
+
+    def work() -> None:
+        log.append("start")
+        running.set()
+        time.sleep(0.3)
+        log.append("end")
+
+    periodic = Periodic(0.005, work, on_error=pytest.fail)
+    periodic.start()
+    assert running.wait(5.0)
+    periodic.stop(timeout_s=0.01)
+    log.append("stopped")
+    time.sleep(0.05)
+    assert log == ["start", "end", "stopped"]
+
+
 def test_the_work_runs_under_the_lock_the_node_gives():
     lock = threading.Lock()
     held = []

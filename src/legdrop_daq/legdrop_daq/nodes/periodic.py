@@ -20,7 +20,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from contextlib import AbstractContextManager, nullcontext
+from contextlib import AbstractContextManager
 
 
 class Periodic:
@@ -40,7 +40,8 @@ class Periodic:
         self.period_s = float(period_s)
         self._work = work
         self._on_error = on_error
-        self._lock = lock if lock is not None else nullcontext()
+        # every call holds it, so stop() can wait out one that is running
+        self._lock = lock if lock is not None else threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self.calls = 0
@@ -49,10 +50,17 @@ class Periodic:
         self._thread.start()
 
     def stop(self, timeout_s: float = 2.0) -> None:
-        """No call after this returns (unless one outlasts ``timeout_s``)."""
+        """No call runs once this returns, so the node may close what the work
+        uses. A call that outlasts ``timeout_s`` (a machine that held the
+        thread up) is waited for through the lock it holds. Not to be called
+        with that lock held (from the work itself it only stops the calls)."""
         self._stop.set()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout=timeout_s)
+        if not self._thread.is_alive() or self._thread is threading.current_thread():
+            return
+        self._thread.join(timeout=timeout_s)
+        if self._thread.is_alive():
+            with self._lock:  # the running call ends; later ones see the stop
+                pass
 
     def _run(self) -> None:
         due = time.monotonic() + self.period_s
