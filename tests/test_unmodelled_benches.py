@@ -105,7 +105,6 @@ def xfail(reason: str):
 #: each) end a little past their limit, every trial of them on the same
 #: side (the recording's pooled lag moves its drops alike).
 NOT_MET = {
-    "clean[viscous-slow8]": "trial 2 +1.55 mJ of 152.1 mJ (limit 1.52; stated uncertainty 4.18)",
     "mean[viscous-no_hold-seed1]": "mean -1.55 mJ of 153.4 mJ (limit 1.53 mJ)",
     "mean[spring_only-10.4kHz-seed1]": "mean -1.70 mJ of 0 mJ (limit 1.5 mJ)",
 }

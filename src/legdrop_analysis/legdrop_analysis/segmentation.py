@@ -62,7 +62,7 @@ from legdrop_daq.encoder.as5311 import JUMP_FLAG
 #: The hip is taken to fly freely until this long before the force says contact
 #: (the force stamps' lag, and the foot's first touch, are shorter).
 _BEFORE_CONTACT_S = 0.002
-#: The force lag is fitted to the reads whose internal sample stays the same
+#: A contact's positions are the reads whose internal sample stays the same
 #: with the clock moved by this many standard uncertainties of its phase
 #: either way (the coverage factor of the drops' expanded uncertainty).
 LAG_SURE_SIGMAS = 2.0
@@ -269,9 +269,10 @@ class DropAnalyser:
         clock = self.timing.encoder_clock(self.encoder, contact, s)
         if clock.warning:
             warnings.append(clock.warning)
-        # The lag is fitted to the reads whose internal sample the clock is
-        # sure of: one a period off kinks the curve its acceleration is read
-        # from (a clock known to 3 us puts 1 read in 8 in doubt).
+        # Only the reads whose internal sample the clock is sure of: one a
+        # period off kinks the curve the lag's acceleration is read from and
+        # bends the touch-down fit (a clock known to 3 us puts 1 read in 8
+        # in doubt).
         sure = clock.sure(te, LAG_SURE_SIGMAS)
         te = clock.sample_times(te)
         # Reads that came late, one after the other, can return one internal
@@ -279,7 +280,8 @@ class DropAnalyser:
         once = np.concatenate(([True], np.diff(te) > 0))
         if not once.all():
             te, ye, sure = te[once], ye[once], sure[once]
-        lag = self.timing.force_lag(te[sure], ye[sure], tf, ff, contact=contact, mass=mass, s=s)
+        te, ye = te[sure], ye[sure]
+        lag = self.timing.force_lag(te, ye, tf, ff, contact=contact, mass=mass, s=s)
         if lag.warning:
             warnings.append(lag.warning)
         if lag.lag_s:
