@@ -237,6 +237,26 @@ def test_reads_near_an_internal_sample_instant_are_not_sure():
     assert plain.sure(t, 2.0).all()
 
 
+def test_a_read_in_doubt_is_put_at_the_sample_its_neighbours_agree_with():
+    # A 10 kHz hold whose true samples lie 0.5 us after the phase the clock
+    # states (known to 0.5 us): a read 0.3 us after a stated instant truly
+    # holds the sample before it, a period earlier, 0.17 mm higher at 1.7 m/s.
+    true_phase, period = STAMP0 + 0.5e-6, 1e-4
+    clock = ClockEstimate(True, 1e4, 0.0, STAMP0, 0.5e-6, "test")
+    t = STAMP0 + np.arange(-12, 13) * 125e-6 + 0.3e-6
+    truth = true_phase + np.floor((t - true_phase) / period) * period
+    y = -1.7 * (truth - STAMP0) - 0.5 * 9.81 * (truth - STAMP0) ** 2
+    stated = clock.sample_times(t)
+    assert (np.abs(stated - truth) > 0.5 * period).sum() == 7  # a period late
+    assert (~clock.sure(t, 2.0)).sum() == 7
+    at, known = clock.resolved_times(t, y, 2.0)
+    inner = slice(4, -4)  # (three sure reads either side of each in doubt)
+    assert known[inner].all()
+    assert np.abs(at - truth)[inner].max() < 1e-6  # (the phase's 0.5 us)
+    # too few sure neighbours: not known, left at the stated sample
+    assert not known[-1] and at[-1] == stated[-1]
+
+
 def test_a_short_stretch_states_a_rate_uncertainty_that_holds_the_true_rate():
     # 25 ms of fall (the shortest flight read whole): the lattices that
     # assign its reads alike reach further than 1e-4 of the period; each

@@ -62,9 +62,9 @@ from legdrop_daq.encoder.as5311 import JUMP_FLAG
 #: The hip is taken to fly freely until this long before the force says contact
 #: (the force stamps' lag, and the foot's first touch, are shorter).
 _BEFORE_CONTACT_S = 0.002
-#: A contact's positions are the reads whose internal sample stays the same
-#: with the clock moved by this many standard uncertainties of its phase
-#: either way (the coverage factor of the drops' expanded uncertainty).
+#: A read whose internal sample changes with the clock moved by this many
+#: standard uncertainties of its phase either way (the coverage factor of
+#: the drops' expanded uncertainty) is put where its neighbours say.
 LAG_SURE_SIGMAS = 2.0
 
 __all__ = [
@@ -269,18 +269,16 @@ class DropAnalyser:
         clock = self.timing.encoder_clock(self.encoder, contact, s)
         if clock.warning:
             warnings.append(clock.warning)
-        # Only the reads whose internal sample the clock is sure of: one a
-        # period off kinks the curve the lag's acceleration is read from and
-        # bends the touch-down fit (a clock known to 3 us puts 1 read in 8
-        # in doubt).
-        sure = clock.sure(te, LAG_SURE_SIGMAS)
-        te = clock.sample_times(te)
+        # A read whose internal sample the clock is not sure of is put at the
+        # candidate its neighbours agree with (one a period off kinks the
+        # curve the lag's acceleration is read from and bends the touch-down
+        # fit; a clock known to 3 us puts 1 read in 8 in doubt), or left out.
+        te, known = clock.resolved_times(te, ye, LAG_SURE_SIGMAS)
         # Reads that came late, one after the other, can return one internal
         # sample twice: it is one position, at one time.
-        once = np.concatenate(([True], np.diff(te) > 0))
-        if not once.all():
-            te, ye, sure = te[once], ye[once], sure[once]
-        te, ye = te[sure], ye[sure]
+        keep = known & np.concatenate(([True], np.diff(te) > 0))
+        if not keep.all():
+            te, ye = te[keep], ye[keep]
         lag = self.timing.force_lag(te, ye, tf, ff, contact=contact, mass=mass, s=s)
         if lag.warning:
             warnings.append(lag.warning)
