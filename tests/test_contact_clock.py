@@ -257,6 +257,23 @@ def test_a_read_in_doubt_is_put_at_the_sample_its_neighbours_agree_with():
     assert not known[-1] and at[-1] == stated[-1]
 
 
+def test_a_read_a_clock_off_beyond_its_uncertainty_put_a_period_off_is_put_right():
+    # The clock claims its phase to 0.1 us but is 2 us early (a drift not
+    # known yet): reads 0.5 to 1.5 us after a stated instant truly hold the
+    # sample before it, a period earlier; the clock is sure of them.
+    true_phase, period = STAMP0 + 2e-6, 1e-4
+    clock = ClockEstimate(True, 1e4, 0.0, STAMP0, 0.1e-6, "test")
+    t = STAMP0 + np.arange(-12, 13) * 125e-6 + 1e-6
+    truth = true_phase + np.floor((t - true_phase) / period) * period
+    y = -1.7 * (truth - STAMP0) - 0.5 * 9.81 * (truth - STAMP0) ** 2
+    wrong = np.abs(clock.sample_times(t) - truth) > 0.5 * period
+    assert wrong.sum() == 7 and clock.sure(t, 2.0)[wrong].all()
+    at, known = clock.resolved_times(t, y, 2.0)
+    inner = slice(4, -4)
+    assert known.all()
+    assert np.abs(at - truth)[inner].max() < 3e-6  # (the clock's 2 us)
+
+
 def test_a_short_stretch_states_a_rate_uncertainty_that_holds_the_true_rate():
     # 25 ms of fall (the shortest flight read whole): the lattices that
     # assign its reads alike reach further than 1e-4 of the period; each

@@ -102,12 +102,12 @@ def xfail(reason: str):
 #: encoder's clock and the force lag found in the data), with the figures
 #: these tests measured: each trial's error of E_effective, or the setup's
 #: mean error. Two noisy means of the second campaign (sixteen trials
-#: each) end a little past their limit, within 1.3 and 1.9 of their rows'
+#: each) end a little past their limit, within 1.3 and 2.0 of their rows'
 #: stated standard errors: the lag their drops took, pooled from the fits
 #: accepted so far, moves them alike (docs/analysis-accuracy.md).
 NOT_MET = {
     "mean[viscous-no_hold-seed1]": "mean -1.55 mJ of 153.4 mJ (limit 1.53 mJ)",
-    "mean[spring_only-10.4kHz-seed1]": "mean -1.61 mJ of 0 mJ (limit 1.5 mJ)",
+    "mean[spring_only-10.4kHz-seed1]": "mean -1.70 mJ of 0 mJ (limit 1.5 mJ)",
 }
 
 

@@ -111,40 +111,49 @@ class ClockEstimate:
     def resolved_times(
         self, t: np.ndarray, y: np.ndarray, sigmas: float, neighbours: int = 3
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(sample times, known) of reads at ``t`` returning heights ``y``:
-        ``sample_times``, but a read the clock is not sure of (``sure``) is
-        put at whichever of its two candidate samples the quadratic through
-        its ``neighbours`` sure reads on either side predicts its height
-        better at (moving at 1.6 m/s the two lie 0.17 mm apart; still, either
-        is as good). ``known`` is False where it has too few sure neighbours."""
+        """(sample times, known) of reads at ``t`` returning heights ``y``.
+
+        Each read is put at whichever of two candidate samples, the one
+        ``sample_times`` gives and its neighbour across the nearer sample
+        instant, the quadratic through ``neighbours`` reads on either side
+        that the clock is sure of (``sure``, ``sigmas``) predicts its height
+        better at: moving at 1.6 m/s the two lie 0.17 mm apart, and a clock
+        off by more than it states (a drift not known yet) or a read it is
+        not sure of is put right by the motion; still, either is as good.
+        ``known`` is False for a read not sure of with too few sure
+        neighbours."""
         t = np.asarray(t, dtype=np.float64)
         at = self.sample_times(t)
         sure = self.sure(t, sigmas)
         known = sure.copy()
-        doubt = np.flatnonzero(~sure)
         ok = np.flatnonzero(sure)
-        if not len(doubt) or len(ok) < 2 * neighbours:
+        if not self.hold or not math.isfinite(self.phase_s) or len(ok) <= 2 * neighbours:
             return at, known
-        m = sigmas * self.time_std_s
-        early, late = self.sample_times(t[doubt] - m), self.sample_times(t[doubt] + m)
-        other = np.where(early != at[doubt], early, late)
-        # the sure reads about each doubtful one: ``neighbours`` before, as many after
-        p = np.searchsorted(ok, doubt)
-        inside = (p >= neighbours) & (p + neighbours <= len(ok))
-        doubt, other, p = doubt[inside], other[inside], p[inside]
-        rows = ok[p[:, None] + np.arange(-neighbours, neighbours)[None, :]]  # (U, 2n)
-        x = at[rows] - at[doubt][:, None]
-        a = np.stack((np.ones_like(x), x / self.period_s, (x / self.period_s) ** 2), axis=2)
+        period = self.period_s
+        nearer_late = (t - at) >= 0.5 * period
+        other = self.sample_times(np.where(nearer_late, t + 0.5 * period, t - 0.5 * period))
+        # the sure reads about each read (itself left out): ``neighbours``
+        # before it, as many after
+        every = np.arange(len(t))
+        p = np.searchsorted(ok, every)
+        q = p + sure
+        inside = (p >= neighbours) & (q + neighbours <= len(ok))
+        each, p, q = every[inside], p[inside], q[inside]
+        span = np.arange(neighbours)[None, :]
+        rows = np.concatenate((ok[p[:, None] - neighbours + span], ok[q[:, None] + span]), axis=1)
+        x = (at[rows] - at[each][:, None]) / period
+        a = np.stack((np.ones_like(x), x, x * x), axis=2)
         with np.errstate(all="ignore"):
             coef = np.linalg.solve(
                 np.einsum("uni,unj->uij", a, a), np.einsum("uni,un->ui", a, y[rows])[:, :, None]
             )[:, :, 0]
-        u = (other - at[doubt]) / self.period_s
-        here = np.abs(y[doubt] - coef[:, 0])
-        there = np.abs(y[doubt] - (coef[:, 0] + coef[:, 1] * u + coef[:, 2] * u * u))
+        u = (other[each] - at[each]) / period
+        here = np.abs(y[each] - coef[:, 0])
+        there = np.abs(y[each] - (coef[:, 0] + coef[:, 1] * u + coef[:, 2] * u * u))
         fine = np.isfinite(here) & np.isfinite(there)
-        at[doubt[fine & (there < here)]] = other[fine & (there < here)]
-        known[doubt[fine]] = True
+        moved = each[fine & (there < here)]
+        at[moved] = other[moved]
+        known[each[fine]] = True
         return at, known
 
     def sample_times(self, t: np.ndarray) -> np.ndarray:
