@@ -142,14 +142,11 @@ class ClockEstimate:
         span = np.arange(neighbours)[None, :]
         rows = np.concatenate((ok[p[:, None] - neighbours + span], ok[q[:, None] + span]), axis=1)
         x = (at[rows] - at[each][:, None]) / period
-        a = np.stack((np.ones_like(x), x, x * x), axis=2)
-        with np.errstate(all="ignore"):
-            coef = np.linalg.solve(
-                np.einsum("uni,unj->uij", a, a), np.einsum("uni,un->ui", a, y[rows])[:, :, None]
-            )[:, :, 0]
         u = (other[each] - at[each]) / period
-        here = np.abs(y[each] - coef[:, 0])
-        there = np.abs(y[each] - (coef[:, 0] + coef[:, 1] * u + coef[:, 2] * u * u))
+        with np.errstate(all="ignore"):  # (a row that tells no quadratic: not fine)
+            c0, c1, c2 = _quadratics(x, y[rows])
+            here = np.abs(y[each] - c0)
+            there = np.abs(y[each] - (c0 + c1 * u + c2 * u * u))
         fine = np.isfinite(here) & np.isfinite(there)
         moved = each[fine & (there < here)]
         at[moved] = other[moved]
@@ -166,6 +163,24 @@ class ClockEstimate:
         if not self.drift_hz_per_s:
             return assign(t, self.phase_s, self.period_s)
         return drifting_samples(t, self.phase_s, self.rate_hz, self.drift_hz_per_s)
+
+
+def _quadratics(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least-squares quadratics c0 + c1 x + c2 x^2 through each row of
+    points (``x``, ``y``: (U, n)), by Cramer's rule on the normal
+    equations (a row whose points cannot tell a quadratic, repeated times,
+    gives inf or NaN, not an error)."""
+    x2 = x * x
+    s0, s1, s2 = x.shape[1], x.sum(axis=1), x2.sum(axis=1)
+    s3, s4 = (x2 * x).sum(axis=1), (x2 * x2).sum(axis=1)
+    b0, b1, b2 = y.sum(axis=1), (x * y).sum(axis=1), (x2 * y).sum(axis=1)
+    m0, m1, m2 = s2 * s4 - s3 * s3, s1 * s4 - s2 * s3, s1 * s3 - s2 * s2
+    det = s0 * m0 - s1 * m1 + s2 * m2
+    n1, n2 = b1 * s4 - s3 * b2, s1 * b2 - b1 * s2
+    c0 = (b0 * m0 - s1 * n1 + s2 * (b1 * s3 - s2 * b2)) / det
+    c1 = (s0 * n1 - b0 * m1 + s2 * n2) / det
+    c2 = (s0 * (s2 * b2 - b1 * s3) - s1 * n2 + b0 * m2) / det
+    return c0, c1, c2
 
 
 def cycles(t: np.ndarray | float, phase: float, rate: float, drift: float) -> np.ndarray | float:

@@ -275,8 +275,9 @@ class DropAnalyser:
         # fit; a clock known to 3 us puts 1 read in 8 in doubt), or left out.
         te, known = clock.resolved_times(te, ye, LAG_SURE_SIGMAS)
         # Reads that came late, one after the other, can return one internal
-        # sample twice: it is one position, at one time.
-        keep = known & np.concatenate(([True], np.diff(te) > 0))
+        # sample twice: it is one position, at one time (and a read put a
+        # sample back must not come before one kept).
+        keep = known & np.concatenate(([True], te[1:] > np.maximum.accumulate(te)[:-1]))
         if not keep.all():
             te, ye = te[keep], ye[keep]
         lag = self.timing.force_lag(te, ye, tf, ff, contact=contact, mass=mass, s=s)
