@@ -108,6 +108,51 @@ class ClockEstimate:
         at = self.sample_times(t)
         return (self.sample_times(t - m) == at) & (self.sample_times(t + m) == at)
 
+    def resolved_times(
+        self, t: np.ndarray, y: np.ndarray, sigmas: float, neighbours: int = 3
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(sample times, known) of reads at ``t`` returning heights ``y``.
+
+        Each read is put at whichever of two candidate samples, the one
+        ``sample_times`` gives and its neighbour across the nearer sample
+        instant, the quadratic through ``neighbours`` reads on either side
+        that the clock is sure of (``sure``, ``sigmas``) predicts its height
+        better at: moving at 1.6 m/s the two lie 0.17 mm apart, and a clock
+        off by more than it states (a drift not known yet) or a read it is
+        not sure of is put right by the motion; still, either is as good.
+        ``known`` is False for a read not sure of with too few sure
+        neighbours."""
+        t = np.asarray(t, dtype=np.float64)
+        at = self.sample_times(t)
+        sure = self.sure(t, sigmas)
+        known = sure.copy()
+        ok = np.flatnonzero(sure)
+        if not self.hold or not math.isfinite(self.phase_s) or len(ok) <= 2 * neighbours:
+            return at, known
+        period = self.period_s
+        nearer_late = (t - at) >= 0.5 * period
+        other = self.sample_times(np.where(nearer_late, t + 0.5 * period, t - 0.5 * period))
+        # the sure reads about each read (itself left out): ``neighbours``
+        # before it, as many after
+        every = np.arange(len(t))
+        p = np.searchsorted(ok, every)
+        q = p + sure
+        inside = (p >= neighbours) & (q + neighbours <= len(ok))
+        each, p, q = every[inside], p[inside], q[inside]
+        span = np.arange(neighbours)[None, :]
+        rows = np.concatenate((ok[p[:, None] - neighbours + span], ok[q[:, None] + span]), axis=1)
+        x = (at[rows] - at[each][:, None]) / period
+        u = (other[each] - at[each]) / period
+        with np.errstate(all="ignore"):  # (a row that tells no quadratic: not fine)
+            c0, c1, c2 = _quadratics(x, y[rows])
+            here = np.abs(y[each] - c0)
+            there = np.abs(y[each] - (c0 + c1 * u + c2 * u * u))
+        fine = np.isfinite(here) & np.isfinite(there)
+        moved = each[fine & (there < here)]
+        at[moved] = other[moved]
+        known[each[fine]] = True
+        return at, known
+
     def sample_times(self, t: np.ndarray) -> np.ndarray:
         """The times the positions read at ``t`` were sampled."""
         t = np.asarray(t, dtype=np.float64)
@@ -118,6 +163,24 @@ class ClockEstimate:
         if not self.drift_hz_per_s:
             return assign(t, self.phase_s, self.period_s)
         return drifting_samples(t, self.phase_s, self.rate_hz, self.drift_hz_per_s)
+
+
+def _quadratics(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least-squares quadratics c0 + c1 x + c2 x^2 through each row of
+    points (``x``, ``y``: (U, n)), by Cramer's rule on the normal
+    equations (a row whose points cannot tell a quadratic, repeated times,
+    gives inf or NaN, not an error)."""
+    x2 = x * x
+    s0, s1, s2 = x.shape[1], x.sum(axis=1), x2.sum(axis=1)
+    s3, s4 = (x2 * x).sum(axis=1), (x2 * x2).sum(axis=1)
+    b0, b1, b2 = y.sum(axis=1), (x * y).sum(axis=1), (x2 * y).sum(axis=1)
+    m0, m1, m2 = s2 * s4 - s3 * s3, s1 * s4 - s2 * s3, s1 * s3 - s2 * s2
+    det = s0 * m0 - s1 * m1 + s2 * m2
+    n1, n2 = b1 * s4 - s3 * b2, s1 * b2 - b1 * s2
+    c0 = (b0 * m0 - s1 * n1 + s2 * (b1 * s3 - s2 * b2)) / det
+    c1 = (s0 * n1 - b0 * m1 + s2 * n2) / det
+    c2 = (s0 * (s2 * b2 - b1 * s3) - s1 * n2 + b0 * m2) / det
+    return c0, c1, c2
 
 
 def cycles(t: np.ndarray | float, phase: float, rate: float, drift: float) -> np.ndarray | float:
