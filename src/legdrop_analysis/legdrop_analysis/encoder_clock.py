@@ -132,35 +132,51 @@ class _Spline:
         self.pieces = max(1, math.ceil((x1 - x0) / knot_s - 1e-9))
         self.x0, self.h = x0, (x1 - x0) / self.pieces
         self.size = self.pieces + 3
+        self._last: tuple | None = None  # (y, x, fit): see fit
 
     def _local(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         u = (np.asarray(x, dtype=np.float64) - self.x0) / self.h
-        j = np.clip(np.floor(u), 0, self.pieces - 1).astype(np.intp)
+        j = np.minimum(np.maximum(np.floor(u), 0.0), self.pieces - 1).astype(np.intp)
         return j, u - j
 
+    @staticmethod
+    def _weights(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        u2, u3, v = u * u, u * u * u, 1 - u
+        return (
+            v * v * v / 6.0, (3 * u3 - 6 * u2 + 4) / 6.0, (-3 * u3 + 3 * u2 + 3 * u + 1) / 6.0,
+            u3 / 6.0,
+        )  # fmt: skip
+
     def basis(self, x: np.ndarray) -> np.ndarray:
+        """The design matrix (len(x) x size), filled by flat index."""
         j, u = self._local(x)
-        u2, u3 = u * u, u * u * u
-        w = (
-            np.stack(((1 - u) ** 3, 3 * u3 - 6 * u2 + 4, -3 * u3 + 3 * u2 + 3 * u + 1, u3), axis=1)
-            / 6.0
-        )
-        b = np.zeros((len(u), self.size))
-        rows = np.arange(len(u))[:, None]
-        b[rows, j[:, None] + np.arange(4)[None, :]] = w
-        return b
+        b = np.zeros(len(u) * self.size)
+        at = np.arange(0, len(u) * self.size, self.size) + j
+        for i, w in enumerate(self._weights(u)):
+            b[at + i] = w
+        return b.reshape(len(u), self.size)
 
     def fit(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """(coefficients, residuals, rss) of y against the spline at x (normal
-        equations: a B-spline's are well conditioned when every piece holds
-        samples)."""
+        """(coefficients, residuals, rss) of y against the spline at x (normal equations:
+        a B-spline's are well conditioned when every piece holds samples); the
+        last fit is kept (the phase search and the consistency check ask in turn)."""
+        last = self._last
+        if last is not None and last[0] is y and np.array_equal(last[1], x):
+            return last[2]
         b = self.basis(x)
         try:
             coef = np.linalg.solve(b.T @ b, b.T @ y)
         except np.linalg.LinAlgError:
             coef, *_ = np.linalg.lstsq(b, y, rcond=None)
         r = y - b @ coef
-        return coef, r, float(r @ r)
+        self._last = (y, x, (coef, r, float(r @ r)))
+        return self._last[2]
+
+    def value(self, coef: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """The curve at x (its four coefficients per point, no design matrix)."""
+        j, u = self._local(x)
+        w0, w1, w2, w3 = self._weights(u)
+        return w0 * coef[j] + w1 * coef[j + 1] + w2 * coef[j + 2] + w3 * coef[j + 3]
 
     def slope(self, coef: np.ndarray, x: np.ndarray) -> np.ndarray:
         j, u = self._local(x)
@@ -173,6 +189,37 @@ def assign(x: np.ndarray, phase: float, period: float) -> np.ndarray:
     """Internal sample times of reads at ``x``: the latest ``phase + k period``
     not after each read."""
     return phase + np.floor((x - phase) / period) * period
+
+
+#: the last stretch read (stamps, heights, settings) and step 1's curve: the flight
+#: after a contact is read again at the clocks its first reading corrects (contact_clock)
+_last_read: list[tuple[np.ndarray, np.ndarray, ClockSettings, tuple]] = []
+
+
+def _read_stretch(t: np.ndarray, y: np.ndarray, s: ClockSettings) -> tuple | SegmentClock:
+    """Step 1's curve through the fast reads at their stamps (stamps, x, heights,
+    spline, residuals, rss, slope, noise; x and heights from the first), or why
+    the stretch cannot tell; the last stretch's is reused for the same reads."""
+    for t_last, y_last, s_last, read in _last_read:
+        if s_last == s and np.array_equal(t_last, t) and np.array_equal(y_last, y):
+            return read
+    part = fast_stretch(t, y, s)
+    if part is None:
+        return _undecided(
+            f"no {s.min_span_s * 1e3:g} ms of motion faster than {s.min_speed_mps:g} m/s", t
+        )
+    stamps = t[part]
+    x, yy = stamps - stamps[0], y[part] - y[part][0]
+    # (from a period before the first read: its sample may be that old)
+    spline = _Spline(-1.5 / s.nominal_rate_hz, float(x[-1]), s.knot_s)
+    n, p = len(x), spline.size
+    if n < 4 * p:
+        return _undecided("too few reads in the stretch", stamps)
+    coef, r_read, rss_read = spline.fit(x, yy)
+    v = spline.slope(coef, x)
+    read = (stamps, x, yy, spline, r_read, rss_read, v, math.sqrt(rss_read / (n - p)))
+    _last_read[:] = [(t.copy(), y.copy(), s, read)]
+    return read
 
 
 def measure_clock(
@@ -191,24 +238,11 @@ def measure_clock(
     as a hold would (the clock has moved) is refused (``NOT_READ``). See
     the module doc."""
     s = settings or ClockSettings()
-    t = np.asarray(t, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    part = fast_stretch(t, y, s)
-    if part is None:
-        return _undecided(
-            f"no {s.min_span_s * 1e3:g} ms of motion faster than {s.min_speed_mps:g} m/s", t
-        )
-    t, y = t[part], y[part]
-    t_a, t_b = float(t[0]), float(t[-1])
-    x, yy = t - t_a, y - y[0]
-    # (from a period before the first read: its sample may be that old)
-    spline = _Spline(-1.5 / s.nominal_rate_hz, float(x[-1]), s.knot_s)
-    n, p = len(x), spline.size
-    if n < 4 * p:
-        return _undecided("too few reads in the stretch", t)
-    coef, r_read, rss_read = spline.fit(x, yy)
-    v = spline.slope(coef, x)
-    noise_read = math.sqrt(rss_read / (n - p))
+    read = _read_stretch(np.asarray(t, dtype=np.float64), np.asarray(y, dtype=np.float64), s)
+    if isinstance(read, SegmentClock):
+        return read
+    t, x, yy, spline, r_read, rss_read, v, noise_read = read
+    n, t_a, t_b = len(x), float(t[0]), float(t[-1])
 
     def no_hold(rate: float) -> SegmentClock:
         # Would a hold show at this speed? Its sawtooth against the noise.
@@ -401,8 +435,8 @@ def _best_phase(
     for _ in range(3):
         base = assign(x, start, period)
         coef, r_here, rss = spline.fit(base, y)
-        r_before = y - spline.basis(base - period) @ coef
-        r_after = y - spline.basis(base + period) @ coef
+        r_before = y - spline.value(coef, base - period)
+        r_after = y - spline.value(coef, base + period)
         here2 = r_here * r_here
         ages = x - base  # in [0, period)
         order = np.argsort(ages)
