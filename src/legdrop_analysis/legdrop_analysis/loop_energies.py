@@ -1,9 +1,10 @@
 """A work loop's two energies, re-evaluated cheaply with its ends and stamps moved.
 
-The uncertainty (:mod:`legdrop_analysis.uncertainty`) finds most of its
-sensitivities by finite differences of the loop's energies: touch-down,
-lift-off, the force stamps and the encoder's clock moved by a few
-microseconds. :class:`LoopEnergies` gives the two energies
+The uncertainty (:mod:`legdrop_analysis.uncertainty`) takes the energies'
+changes with touch-down, lift-off, the force stamps and the encoder's clock
+in closed form (:mod:`legdrop_analysis.loop_sensitivity`); where that cannot
+tell (a force stamp on an encoder stamp) it moves them by a few microseconds
+and differences the energies. :class:`LoopEnergies` gives the two energies
 :func:`~legdrop_analysis.work_loop.compute_work_loop` gives (the loading
 work and the integral to the loop's end) by the same arithmetic on the same
 numbers, so the same bits, without the figures and arrays a loop carries,

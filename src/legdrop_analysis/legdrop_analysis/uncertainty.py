@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -51,6 +52,7 @@ from legdrop_analysis.contact_analysis import (
 )
 from legdrop_analysis.drop_result import UncertaintyInputs
 from legdrop_analysis.loop_energies import LoopEnergies
+from legdrop_analysis.loop_sensitivity import LoopSensitivity
 from legdrop_analysis.loop_weights import LoopWeights, loop_weights
 from legdrop_analysis.order_stats import median
 from legdrop_analysis.settings import AnalysisSettings
@@ -240,6 +242,23 @@ def contact_uncertainty(
         args.update(change)
         return loop_at(args["te"], args["tf"], args["t_td"], args["y_td"], args["t_end"])
 
+    # the energies' derivatives with respect to the loop's times, in closed
+    # form; differenced (``moved``, step ``h``) only where it cannot tell
+    closed = LoopSensitivity(
+        w.te, w.ye, w.tf, w.ff, t_td=td.t, y_td=td.y, t_end=t_end, lifted_off=lifted,
+        encoder_span=s.encoder_span, force_span=s.force_span, force_touch_down=td.force_start,
+    )  # fmt: skip
+
+    def sensitivity(moved: Callable[[float], np.ndarray], h: float, **motion: Any) -> np.ndarray:
+        if not closed.ok:
+            return slope(moved, h, base)
+        d = closed.derivative(**motion)
+        return np.where(np.isfinite(d), d, 0.0)
+
+    def touch_down_slope() -> np.ndarray:
+        moved = lambda dt: energies(t_td=td.t + dt, y_td=td.y + td.v * dt)  # noqa: E731
+        return sensitivity(moved, h_t, touch_down=1.0, y_touch_down=td.v)
+
     weights = loop_weights(
         w.te, w.ye, w.tf, w.ff, t_touch_down=td.t, y_touch_down=td.y, t_end=t_end,
         lifted_off=lifted, encoder_span=s.encoder_span, force_span=s.force_span,
@@ -256,14 +275,14 @@ def contact_uncertainty(
     contact = w.contact
     bump = max(noise.force_n, 1e-3)
     if lifted:
-        d_lo = slope(lambda h: energies(t_end=t_end + h), h_t, base)
+        d_lo = sensitivity(lambda h: energies(t_end=t_end + h), h_t, end=1.0)
         last = np.flatnonzero((w.tf >= contact.t_start) & (w.tf <= contact.t_last))[-3:]
         # locate_lift_off's time, from the same last samples
         lift_off = lambda ff: lift_off_time(contact, w.tf[last], ff[last])  # noqa: E731
         for j, dt in _event_gradient(lift_off, w.ff, last, bump):
             wf[weights.force_index == j] += d_lo * dt
     if td.source == "position, force zero":
-        d_td = _touch_down_slope(energies, td, base, h_t)
+        d_td = touch_down_slope()
         first = np.flatnonzero(w.tf >= contact.t_start)[:3]
         t_of = _touch_down_time(w, mass=mass, setup=setup, s=s, source=td.source)
         for j, dt in _event_gradient(t_of, w.ff, first, bump):
@@ -279,7 +298,7 @@ def contact_uncertainty(
         t_std = touch_down_std(w, td, s, noise.encoder_m)
     elif td.source == "force":
         t_std = inputs.touch_down_std_s
-    cov["touch_down"] = _term(t_std, lambda: _touch_down_slope(energies, td, base, h_t))
+    cov["touch_down"] = _term(t_std, touch_down_slope)
     cov["lift_off"] = np.zeros((2, 2))  # its noise is in force_noise, its shape in sampling
 
     def lagged(h: float) -> np.ndarray:
@@ -288,12 +307,19 @@ def contact_uncertainty(
             y_td=td.y - td.v * h if by_force else td.y,
         )  # fmt: skip
 
-    cov["force_lag"] = _term(inputs.force_lag_std_s, lambda: slope(lagged, h_t, base))
+    lag_motion = {"force": -1.0, "end": -1.0}
+    if by_force:
+        lag_motion.update(touch_down=-1.0, y_touch_down=-td.v)
+    cov["force_lag"] = _term(inputs.force_lag_std_s, lambda: sensitivity(lagged, h_t, **lag_motion))
 
     def shifted(h: float) -> np.ndarray:
         return energies(te=w.te + h, t_td=td.t + h if by_position else td.t)
 
-    clock_cov = _term(inputs.encoder_time_std_s, lambda: slope(shifted, h_t, base))
+    shift_td = 1.0 if by_position else 0.0
+    clock_cov = _term(
+        inputs.encoder_time_std_s,
+        lambda: sensitivity(shifted, h_t, encoder=1.0, touch_down=shift_td),
+    )
     if clock is not None and clock.rate_hz > 0 and inputs.encoder_rate_std_hz > 0:
 
         def stretched(eps: float) -> np.ndarray:
@@ -301,8 +327,13 @@ def contact_uncertainty(
             t_td = td.t + (td.t - clock.t_s) * eps if by_position else td.t
             return energies(te=te, t_td=t_td)
 
+        stretch = {
+            "encoder": closed.te - clock.t_s if closed.ok else 0.0,
+            "touch_down": td.t - clock.t_s if by_position else 0.0,
+        }
         clock_cov = clock_cov + _term(
-            inputs.encoder_rate_std_hz / clock.rate_hz, lambda: slope(stretched, 1e-5, base)
+            inputs.encoder_rate_std_hz / clock.rate_hz,
+            lambda: sensitivity(stretched, 1e-5, **stretch),
         )
     cov["encoder_clock"] = clock_cov
     cov["sampling"] = sampling_covariance(weights, pulse=td.source == "impact pulse")
@@ -360,13 +391,6 @@ def _term(std: float, sensitivity: Callable[[], np.ndarray]) -> np.ndarray:
         return np.zeros((2, 2))
     d = sensitivity()
     return std**2 * np.outer(d, d)
-
-
-def _touch_down_slope(
-    energies: Callable[..., np.ndarray], td: TouchDown, at: np.ndarray, h: float
-) -> np.ndarray:
-    """d energies / d t_TD, the hip height moved along the flight."""
-    return slope(lambda dt: energies(t_td=td.t + dt, y_td=td.y + td.v * dt), h, at)
 
 
 #: The step of the sensitivities to a time (s), about.

@@ -1,0 +1,147 @@
+"""A work loop's two energies' derivatives with respect to its times, in closed form.
+
+The uncertainty (:mod:`legdrop_analysis.uncertainty`) needs how the loading
+work and the loop's integral move when touch-down, the loop's end, the
+force stamps or the encoder's stamps move (the force lag, the encoder
+clock's phase and rate). The loop is the trapezoid sum of F dc over the
+knots of both signals (:func:`~legdrop_analysis.work_loop.merged_knots`):
+no time enters it but through the values each signal takes at the other's
+knots, by linear interpolation, and through the compression's and the
+force's end points (compression 0 at touch-down, the lines through the last
+two samples at the end, the force's line through its first samples when it
+is extrapolated to touch-down). So moving the knots in time moves each
+interpolated value by its segment's slope times the knot's motion against
+the segment's ends, and the energies by their linear weights on the merged
+knots' values (the same sums the finite differences take, without a
+re-evaluation per step). A move so small that no sample enters or leaves
+the contact is taken: the derivative of the loop the contact has.
+
+Plain numpy, no ROS.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from legdrop_analysis.filters import moving_average
+from legdrop_analysis.touch_down import extrapolate_start, line_fit
+from legdrop_analysis.work_loop import end_knots
+
+
+def _segments(knots: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For points ``at`` inside increasing ``knots``: the segment's first
+    knot, the fraction along it and its span."""
+    a = np.minimum(np.maximum(knots.searchsorted(at, side="right") - 1, 0), len(knots) - 2)
+    span = knots[a + 1] - knots[a]
+    return a, (at - knots[a]) / span, span
+
+
+def _prefix(c: np.ndarray, f: np.ndarray, stop: int) -> tuple[np.ndarray, np.ndarray]:
+    """d/df and d/dc of sum_{k < stop} (f_k + f_{k+1}) / 2 * (c_{k+1} - c_k)."""
+    wf, wc = np.zeros(len(c)), np.zeros(len(c))
+    if stop > 0:
+        dc = np.diff(c[: stop + 1])
+        fm = 0.5 * (f[:stop] + f[1 : stop + 1])
+        wf[:stop] += 0.5 * dc
+        wf[1 : stop + 1] += 0.5 * dc
+        wc[:stop] -= fm
+        wc[1 : stop + 1] += fm
+    return wf, wc
+
+
+class LoopSensitivity:
+    """d (E_loading, end integral) for moved times of one contact's loop.
+
+    Built with the arguments of :func:`~legdrop_analysis.work_loop.compute_work_loop`
+    (stamps increasing); :meth:`derivative` takes the motion of each time
+    per unit of the parameter moved. ``ok`` is False when the loop's knots
+    are not distinct (a force stamp on an encoder stamp): the caller then
+    differences the energies instead.
+    """
+
+    def __init__(
+        self, te: np.ndarray, ye: np.ndarray, tf: np.ndarray, ff: np.ndarray, *,
+        t_td: float, y_td: float, t_end: float, lifted_off: bool, encoder_span: int,
+        force_span: int, force_touch_down: float | None, n_extrapolate: int = 3,
+    ) -> None:  # fmt: skip
+        e0, e1 = int(te.searchsorted(t_td, side="right")), int(te.searchsorted(t_end, "left"))
+        f0, f1 = int(tf.searchsorted(t_td, side="right")), int(tf.searchsorted(t_end, "left"))
+        self.te, self.tf = te[e0:e1], tf[f0:f1]
+        self.t_td, self.lifted_off = t_td, lifted_off
+        te, tf = self.te, self.tf
+        self.ok = len(te) >= 2 and len(tf) >= 1 and bool(np.all(np.diff(te) > 0))
+        self.ok = self.ok and bool(np.all(np.diff(tf) > 0))
+        if not self.ok:
+            return
+        ce = y_td - moving_average(ye[e0:e1], encoder_span)
+        fs = moving_average(ff[f0:f1], force_span)
+        # the force's line to touch-down: its slope moves its value there
+        self.f_td_slope = 0.0
+        if force_touch_down is None:
+            f_td = extrapolate_start(tf, fs, t_td, n_extrapolate)
+            if min(len(tf), n_extrapolate) > 1:
+                self.f_td_slope = line_fit(tf[:n_extrapolate] - t_td, fs[:n_extrapolate])[0]
+        else:
+            f_td = float(force_touch_down)
+        ct, cv, ft, fv = end_knots(
+            te, ce, tf, fs, t_touch_down=t_td, f_td=f_td, t_end=t_end, lifted_off=lifted_off
+        )
+        pos = te.searchsorted(tf)
+        if (te[np.minimum(pos, len(te) - 1)] == tf).any():
+            self.ok = False
+            return
+        self.at_f = pos + np.arange(1, len(tf) + 1)
+        self.at_e = tf.searchsorted(te) + np.arange(1, len(te) + 1)
+        n = len(te) + len(tf) + 2
+        c, f = np.empty(n), np.empty(n)
+        c[0], c[-1], f[0], f[-1] = cv[0], cv[-1], fv[0], fv[-1]
+        # each signal's values at the other's knots, and where they come from
+        self.seg_f = _segments(ft, te)  # the force at the encoder's knots
+        self.seg_c = _segments(ct, tf)  # the compression at the force's knots
+        a, lam, _ = self.seg_f
+        c[self.at_e], f[self.at_e] = cv[1:-1], fv[a] + (fv[a + 1] - fv[a]) * lam
+        a, lam, _ = self.seg_c
+        c[self.at_f], f[self.at_f] = cv[a] + (cv[a + 1] - cv[a]) * lam, fv[1:-1]
+        self.slope_f = np.diff(fv)[self.seg_f[0]] / self.seg_f[2]
+        self.slope_c = np.diff(cv)[self.seg_c[0]] / self.seg_c[2]
+        self.cv, self.fv = cv, fv
+        # the ends' lines (compression always, force without a lift-off)
+        self.end_c = ((ce[-1] - ce[-2]) / (te[-1] - te[-2]), (t_end - te[-1]) / (te[-1] - te[-2]))
+        self.end_f = 0.0
+        if not lifted_off and len(fs) > 1:
+            self.end_f = float((fs[-1] - fs[-2]) / (tf[-1] - tf[-2]))
+        k_ms = int(np.argmax(c))
+        self.weights = [_prefix(c, f, k_ms), _prefix(c, f, n - 1 if lifted_off else k_ms)]
+
+    def derivative(
+        self, *, encoder: float | np.ndarray = 0.0, force: float = 0.0, touch_down: float = 0.0,
+        y_touch_down: float = 0.0, end: float = 0.0,
+    ) -> np.ndarray:  # fmt: skip
+        """d (E_loading, end integral) / dp when the encoder stamps move by
+        ``encoder`` (a number, or one per stamp of :attr:`te`), the force
+        stamps by ``force``, touch-down by ``touch_down`` (its height by
+        ``y_touch_down``) and the end by ``end``, each per unit of p."""
+        de = np.broadcast_to(np.asarray(encoder, dtype=np.float64), self.te.shape)
+        slope_c, alpha = self.end_c
+        dc_end = y_touch_down + slope_c * ((end - de[-1]) - alpha * (de[-1] - de[-2]))
+        df_end = self.end_f * (end - force)  # (the force stamps move alike)
+        d_ct = np.concatenate(([touch_down], de, [end]))
+        d_cv = np.concatenate(([0.0], np.full(len(de), y_touch_down), [dc_end]))
+        d_ft = np.concatenate(([touch_down], np.full(len(self.tf), force), [end]))
+        d_fv = np.zeros(len(self.fv))
+        d_fv[0], d_fv[-1] = self.f_td_slope * (touch_down - force), df_end
+        n = len(self.te) + len(self.tf) + 2
+        dc, df = np.zeros(n), np.zeros(n)
+        dc[0], dc[-1], df[0], df[-1] = 0.0, dc_end, d_fv[0], df_end
+        a, lam, _ = self.seg_f
+        df[self.at_e] = (
+            d_fv[a] * (1 - lam) + d_fv[a + 1] * lam
+            + self.slope_f * ((de - d_ft[a]) - lam * (d_ft[a + 1] - d_ft[a]))
+        )  # fmt: skip
+        dc[self.at_e] = y_touch_down
+        a, lam, _ = self.seg_c
+        dc[self.at_f] = (
+            d_cv[a] * (1 - lam) + d_cv[a + 1] * lam
+            + self.slope_c * ((force - d_ct[a]) - lam * (d_ct[a + 1] - d_ct[a]))
+        )  # fmt: skip
+        return np.array([wf @ df + wc @ dc for wf, wc in self.weights])
