@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from legdrop_analysis.order_stats import median
 from legdrop_daq.as5311 import INTERNAL_RATE_HZ
 
 #: The residual at the read stamps over the residual at the lattice's times
@@ -107,7 +108,7 @@ def fast_stretch(t: np.ndarray, y: np.ndarray, s: ClockSettings) -> slice | None
     n = len(t)
     if n < 16:
         return None
-    step = max(1, round(0.002 / max(float(np.median(np.diff(t[: min(n, 200)]))), 1e-6)))
+    step = max(1, round(0.002 / max(float(median(np.diff(t[: min(n, 200)]))), 1e-6)))
     idx = np.arange(0, n, step)
     if len(idx) < 3:
         return None
@@ -142,10 +143,8 @@ class _Spline:
     @staticmethod
     def _weights(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         u2, u3, v = u * u, u * u * u, 1 - u
-        return (
-            v * v * v / 6.0, (3 * u3 - 6 * u2 + 4) / 6.0, (-3 * u3 + 3 * u2 + 3 * u + 1) / 6.0,
-            u3 / 6.0,
-        )  # fmt: skip
+        return (v * v * v / 6.0, (3 * u3 - 6 * u2 + 4) / 6.0,
+                (-3 * u3 + 3 * u2 + 3 * u + 1) / 6.0, u3 / 6.0)  # fmt: skip
 
     def basis(self, x: np.ndarray) -> np.ndarray:
         """The design matrix (len(x) x size), filled by flat index."""
@@ -276,7 +275,7 @@ def measure_clock(
     if rate_hz is None:
         period, offset = _weighted_line(k, tau, v * v)
     else:
-        offset = float(np.median(tau - k * period))
+        offset = float(median(tau - k * period))
     # 3. the phase: the candidate that puts the positions on a smooth curve,
     # then the lattices that assign every read as it does
     ages = x - (offset + k * period)
@@ -318,7 +317,7 @@ def _finish(
             break  # the region's lattice assigns every read as the search did
     tau_fit = assign(x, phase, period)
     _, r_fit, rss = spline.fit(tau_fit, yy)
-    noise = 1.4826 * float(np.median(np.abs(r_fit)))
+    noise = 1.4826 * float(median(np.abs(r_fit)))
     # 4. the verdict
     if not s_fixed and rss_read < HOLD_RATIO * rss:
         return no_hold(1.0 / period)
@@ -410,7 +409,7 @@ def _weighted_line(k: np.ndarray, tau: np.ndarray, w: np.ndarray) -> tuple[float
         sw = np.sqrt(w[keep])
         (slope, intercept), *_ = np.linalg.lstsq(a * sw[:, None], tau[keep] * sw, rcond=None)
         r = tau - (slope * k + intercept)
-        scale = 1.4826 * float(np.median(np.abs(r[keep] - np.median(r[keep]))))
+        scale = 1.4826 * float(median(np.abs(r[keep] - median(r[keep]))))
         bad = np.abs(r) > 5 * max(scale, 1e-9)
         if not (bad & keep).any():
             break
@@ -466,7 +465,7 @@ def _consistent(
     (a read whose latch fell on the other side of an internal sample than
     its stamp says sits one period off: far beyond the noise)."""
     _, r, _rss = spline.fit(assign(x, phase, period), y)
-    sigma = 1.4826 * float(np.median(np.abs(r)))
+    sigma = 1.4826 * float(median(np.abs(r)))
     return np.abs(r) <= 6.0 * max(sigma, 1e-9)
 
 
