@@ -21,6 +21,8 @@ Plain numpy, no ROS.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from legdrop_analysis.filters import moving_average
@@ -121,27 +123,52 @@ class LoopSensitivity:
         ``encoder`` (a number, or one per stamp of :attr:`te`), the force
         stamps by ``force``, touch-down by ``touch_down`` (its height by
         ``y_touch_down``) and the end by ``end``, each per unit of p."""
-        de = np.broadcast_to(np.asarray(encoder, dtype=np.float64), self.te.shape)
-        slope_c, alpha = self.end_c
-        dc_end = y_touch_down + slope_c * ((end - de[-1]) - alpha * (de[-1] - de[-2]))
+        motion = {
+            "encoder": encoder, "force": force, "touch_down": touch_down,
+            "y_touch_down": y_touch_down, "end": end,
+        }  # fmt: skip
+        return self.derivatives({"p": motion})["p"]
+
+    def derivatives(self, motions: dict[str, dict[str, Any]]) -> dict[str, np.ndarray]:
+        """:meth:`derivative` of each named motion (its keyword arguments), all
+        in one pass (a column each)."""
+        names = list(motions)
+        m, n_e, n_f = len(names), len(self.te), len(self.tf)
+
+        def column(key: str) -> np.ndarray:
+            return np.array([float(motions[k].get(key, 0.0)) for k in names])
+
+        force, td, y, end = (
+            column("force"),
+            column("touch_down"),
+            column("y_touch_down"),
+            column("end"),
+        )
+        de = np.empty((n_e, m))
+        for i, k in enumerate(names):
+            de[:, i] = motions[k].get("encoder", 0.0)
+        c_slope, alpha = self.end_c
+        dc_end = y + c_slope * ((end - de[-1]) - alpha * (de[-1] - de[-2]))
         df_end = self.end_f * (end - force)  # (the force stamps move alike)
-        d_ct = np.concatenate(([touch_down], de, [end]))
-        d_cv = np.concatenate(([0.0], np.full(len(de), y_touch_down), [dc_end]))
-        d_ft = np.concatenate(([touch_down], np.full(len(self.tf), force), [end]))
-        d_fv = np.zeros(len(self.fv))
-        d_fv[0], d_fv[-1] = self.f_td_slope * (touch_down - force), df_end
-        n = len(self.te) + len(self.tf) + 2
-        dc, df = np.zeros(n), np.zeros(n)
-        dc[0], dc[-1], df[0], df[-1] = 0.0, dc_end, d_fv[0], df_end
+        d_ct = np.vstack((td, de, end))
+        d_cv = np.vstack((np.zeros(m), np.broadcast_to(y, (n_e, m)), dc_end))
+        d_ft = np.vstack((td, np.broadcast_to(force, (n_f, m)), end))
+        d_fv = np.zeros((n_f + 2, m))
+        d_fv[0], d_fv[-1] = self.f_td_slope * (td - force), df_end
+        dc, df = np.zeros((n_e + n_f + 2, m)), np.zeros((n_e + n_f + 2, m))
+        dc[-1], df[0], df[-1] = dc_end, d_fv[0], df_end
         a, lam, _ = self.seg_f
+        lam = lam[:, None]
         df[self.at_e] = (
             d_fv[a] * (1 - lam) + d_fv[a + 1] * lam
-            + self.slope_f * ((de - d_ft[a]) - lam * (d_ft[a + 1] - d_ft[a]))
+            + self.slope_f[:, None] * ((de - d_ft[a]) - lam * (d_ft[a + 1] - d_ft[a]))
         )  # fmt: skip
-        dc[self.at_e] = y_touch_down
+        dc[self.at_e] = y
         a, lam, _ = self.seg_c
+        lam = lam[:, None]
         dc[self.at_f] = (
             d_cv[a] * (1 - lam) + d_cv[a + 1] * lam
-            + self.slope_c * ((force - d_ct[a]) - lam * (d_ct[a + 1] - d_ct[a]))
+            + self.slope_c[:, None] * ((force - d_ct[a]) - lam * (d_ct[a + 1] - d_ct[a]))
         )  # fmt: skip
-        return np.array([wf @ df + wc @ dc for wf, wc in self.weights])
+        out = np.stack([wf @ df + wc @ dc for wf, wc in self.weights], axis=1)
+        return {k: out[i] for i, k in enumerate(names)}

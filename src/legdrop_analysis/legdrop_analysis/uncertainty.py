@@ -249,15 +249,14 @@ def contact_uncertainty(
         encoder_span=s.encoder_span, force_span=s.force_span, force_touch_down=td.force_start,
     )  # fmt: skip
 
-    def sensitivity(moved: Callable[[float], np.ndarray], h: float, **motion: Any) -> np.ndarray:
-        if not closed.ok:
+    def sensitivity(name: str, moved: Callable[[float], np.ndarray], h: float) -> np.ndarray:
+        if name not in found:
             return slope(moved, h, base)
-        d = closed.derivative(**motion)
-        return np.where(np.isfinite(d), d, 0.0)
+        return np.where(np.isfinite(found[name]), found[name], 0.0)
 
     def touch_down_slope() -> np.ndarray:
         moved = lambda dt: energies(t_td=td.t + dt, y_td=td.y + td.v * dt)  # noqa: E731
-        return sensitivity(moved, h_t, touch_down=1.0, y_touch_down=td.v)
+        return sensitivity("touch_down", moved, h_t)
 
     weights = loop_weights(
         w.te, w.ye, w.tf, w.ff, t_touch_down=td.t, y_touch_down=td.y, t_end=t_end,
@@ -268,6 +267,21 @@ def contact_uncertainty(
     h_t = exact_time_step(td.t)  # the step of the sensitivities to a time
     by_force = td.source in FROM_FORCE
     by_position = td.source in FROM_POSITION
+    # how each time moves (per unit) for each sensitivity, all found at once
+    motions: dict[str, dict[str, Any]] = {
+        "lift_off": {"end": 1.0},
+        "touch_down": {"touch_down": 1.0, "y_touch_down": td.v},
+        "force_lag": {"force": -1.0, "end": -1.0},
+        "clock_phase": {"encoder": 1.0, "touch_down": 1.0 if by_position else 0.0},
+    }
+    if by_force:
+        motions["force_lag"].update(touch_down=-1.0, y_touch_down=-td.v)
+    if clock is not None and closed.ok:
+        motions["clock_rate"] = {
+            "encoder": closed.te - clock.t_s,
+            "touch_down": td.t - clock.t_s if by_position else 0.0,
+        }
+    found = closed.derivatives(motions) if closed.ok else {}
     cov: dict[str, np.ndarray] = {}
 
     # the readings' noise, with the events the force samples place
@@ -275,7 +289,7 @@ def contact_uncertainty(
     contact = w.contact
     bump = max(noise.force_n, 1e-3)
     if lifted:
-        d_lo = sensitivity(lambda h: energies(t_end=t_end + h), h_t, end=1.0)
+        d_lo = sensitivity("lift_off", lambda h: energies(t_end=t_end + h), h_t)
         last = np.flatnonzero((w.tf >= contact.t_start) & (w.tf <= contact.t_last))[-3:]
         # locate_lift_off's time, from the same last samples
         lift_off = lambda ff: lift_off_time(contact, w.tf[last], ff[last])  # noqa: E731
@@ -307,19 +321,12 @@ def contact_uncertainty(
             y_td=td.y - td.v * h if by_force else td.y,
         )  # fmt: skip
 
-    lag_motion = {"force": -1.0, "end": -1.0}
-    if by_force:
-        lag_motion.update(touch_down=-1.0, y_touch_down=-td.v)
-    cov["force_lag"] = _term(inputs.force_lag_std_s, lambda: sensitivity(lagged, h_t, **lag_motion))
+    cov["force_lag"] = _term(inputs.force_lag_std_s, lambda: sensitivity("force_lag", lagged, h_t))
 
     def shifted(h: float) -> np.ndarray:
         return energies(te=w.te + h, t_td=td.t + h if by_position else td.t)
 
-    shift_td = 1.0 if by_position else 0.0
-    clock_cov = _term(
-        inputs.encoder_time_std_s,
-        lambda: sensitivity(shifted, h_t, encoder=1.0, touch_down=shift_td),
-    )
+    clock_cov = _term(inputs.encoder_time_std_s, lambda: sensitivity("clock_phase", shifted, h_t))
     if clock is not None and clock.rate_hz > 0 and inputs.encoder_rate_std_hz > 0:
 
         def stretched(eps: float) -> np.ndarray:
@@ -327,13 +334,9 @@ def contact_uncertainty(
             t_td = td.t + (td.t - clock.t_s) * eps if by_position else td.t
             return energies(te=te, t_td=t_td)
 
-        stretch = {
-            "encoder": closed.te - clock.t_s if closed.ok else 0.0,
-            "touch_down": td.t - clock.t_s if by_position else 0.0,
-        }
         clock_cov = clock_cov + _term(
             inputs.encoder_rate_std_hz / clock.rate_hz,
-            lambda: sensitivity(stretched, 1e-5, **stretch),
+            lambda: sensitivity("clock_rate", stretched, 1e-5),
         )
     cov["encoder_clock"] = clock_cov
     cov["sampling"] = sampling_covariance(weights, pulse=td.source == "impact pulse")
