@@ -106,14 +106,26 @@ class LoopSensitivity:
         c[self.at_f], f[self.at_f] = cv[a] + (cv[a + 1] - cv[a]) * lam, fv[1:-1]
         self.slope_f = np.diff(fv)[self.seg_f[0]] / self.seg_f[2]
         self.slope_c = np.diff(cv)[self.seg_c[0]] / self.seg_c[2]
-        self.cv, self.fv = cv, fv
         # the ends' lines (compression always, force without a lift-off)
         self.end_c = ((ce[-1] - ce[-2]) / (te[-1] - te[-2]), (t_end - te[-1]) / (te[-1] - te[-2]))
         self.end_f = 0.0
         if not lifted_off and len(fs) > 1:
             self.end_f = float((fs[-1] - fs[-2]) / (tf[-1] - tf[-2]))
         k_ms = int(np.argmax(c))
-        self.weights = [_prefix(c, f, k_ms), _prefix(c, f, n - 1 if lifted_off else k_ms)]
+        w = [_prefix(c, f, k_ms), _prefix(c, f, n - 1 if lifted_off else k_ms)]
+        self.w_f = np.stack([wf for wf, _ in w], axis=1)  # (knots, the two energies)
+        self.w_c = np.stack([wc for _, wc in w], axis=1)
+        # the knots whose value is read off a segment that ends at touch-down or
+        # at the end (whose motion differs): the rest move with the stamps alone
+        a_f, a_c = self.seg_f[0], self.seg_c[0]
+        self.edge_e = np.flatnonzero((a_f == 0) | (a_f == len(ft) - 2))
+        self.edge_f = np.flatnonzero((a_c == 0) | (a_c == len(ct) - 2))
+        inner_e, inner_f = np.ones(len(te), bool), np.ones(len(tf), bool)
+        inner_e[self.edge_e], inner_f[self.edge_f] = False, False
+        self.force_at_e = self.w_f[self.at_e] * (self.slope_f * inner_e)[:, None]
+        self.comp_at_f = self.w_c[self.at_f] * (self.slope_c * inner_f)[:, None]
+        self.inner_c = np.minimum(np.maximum(a_c, 1), len(te) - 1)  # (a stamp for every knot)
+        self.y_weight = self.w_c[1:].sum(axis=0)  # (every compression but touch-down's 0)
 
     def derivative(
         self, *, encoder: float | np.ndarray = 0.0, force: float = 0.0, touch_down: float = 0.0,
@@ -150,25 +162,35 @@ class LoopSensitivity:
         c_slope, alpha = self.end_c
         dc_end = y + c_slope * ((end - de[-1]) - alpha * (de[-1] - de[-2]))
         df_end = self.end_f * (end - force)  # (the force stamps move alike)
+        df_td = self.f_td_slope * (td - force)
+        # inside: the force at an encoder knot moves by its slope times the knot's
+        # motion against the force stamps', the compression at a force knot by its
+        # slope times the force stamp's motion against the two encoder knots'
+        a, lam = self.inner_c, self.seg_c[1][:, None]
+        at_f = force - (1 - lam) * de[a - 1] - lam * de[a]
+        out = self.force_at_e.T @ (de - force) + self.comp_at_f.T @ at_f
+        out += np.outer(self.y_weight, y)
+        # the knots next to touch-down and the end, as their interpolation reads them
         d_ct = np.vstack((td, de, end))
         d_cv = np.vstack((np.zeros(m), np.broadcast_to(y, (n_e, m)), dc_end))
         d_ft = np.vstack((td, np.broadcast_to(force, (n_f, m)), end))
         d_fv = np.zeros((n_f + 2, m))
-        d_fv[0], d_fv[-1] = self.f_td_slope * (td - force), df_end
-        dc, df = np.zeros((n_e + n_f + 2, m)), np.zeros((n_e + n_f + 2, m))
-        dc[-1], df[0], df[-1] = dc_end, d_fv[0], df_end
-        a, lam, _ = self.seg_f
-        lam = lam[:, None]
-        df[self.at_e] = (
+        d_fv[0], d_fv[-1] = df_td, df_end
+        i = self.edge_e
+        a, lam = self.seg_f[0][i], self.seg_f[1][i][:, None]
+        df = (
             d_fv[a] * (1 - lam) + d_fv[a + 1] * lam
-            + self.slope_f[:, None] * ((de - d_ft[a]) - lam * (d_ft[a + 1] - d_ft[a]))
+            + self.slope_f[i][:, None] * ((de[i] - d_ft[a]) - lam * (d_ft[a + 1] - d_ft[a]))
         )  # fmt: skip
-        dc[self.at_e] = y
-        a, lam, _ = self.seg_c
-        lam = lam[:, None]
-        dc[self.at_f] = (
+        out += self.w_f[self.at_e[i]].T @ df
+        i = self.edge_f
+        a, lam = self.seg_c[0][i], self.seg_c[1][i][:, None]
+        dc = (
             d_cv[a] * (1 - lam) + d_cv[a + 1] * lam
-            + self.slope_c[:, None] * ((force - d_ct[a]) - lam * (d_ct[a + 1] - d_ct[a]))
+            + self.slope_c[i][:, None] * ((force - d_ct[a]) - lam * (d_ct[a + 1] - d_ct[a]))
         )  # fmt: skip
-        out = np.stack([wf @ df + wc @ dc for wf, wc in self.weights], axis=1)
+        out += self.w_c[self.at_f[i]].T @ (dc - y)  # (y counted with every knot's)
+        out += np.outer(self.w_f[0], df_td) + np.outer(self.w_f[-1], df_end)
+        out += np.outer(self.w_c[-1], dc_end - y)
+        out = out.T
         return {k: out[i] for i, k in enumerate(names)}
