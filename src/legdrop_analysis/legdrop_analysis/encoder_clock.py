@@ -190,15 +190,14 @@ def assign(x: np.ndarray, phase: float, period: float) -> np.ndarray:
     return phase + np.floor((x - phase) / period) * period
 
 
-#: the last stretch read (stamps, heights, settings) and step 1's curve: the flight
-#: after a contact is read again at the clocks its first reading corrects (contact_clock)
+#: the last stretch read: contact_clock reads the flight after a contact at up to three clocks
 _last_read: list[tuple[np.ndarray, np.ndarray, ClockSettings, tuple]] = []
 
 
 def _read_stretch(t: np.ndarray, y: np.ndarray, s: ClockSettings) -> tuple | SegmentClock:
-    """Step 1's curve through the fast reads at their stamps (stamps, x, heights,
-    spline, residuals, rss, slope, noise; x and heights from the first), or why
-    the stretch cannot tell; the last stretch's is reused for the same reads."""
+    """Step 1's curve through the fast reads at their stamps (stamps, x, heights, spline,
+    residuals, rss, slope, noise; x and heights from the first; the clocks read from
+    it so far), or why the stretch cannot tell; the last stretch's is kept."""
     for t_last, y_last, s_last, read in _last_read:
         if s_last == s and np.array_equal(t_last, t) and np.array_equal(y_last, y):
             return read
@@ -216,7 +215,7 @@ def _read_stretch(t: np.ndarray, y: np.ndarray, s: ClockSettings) -> tuple | Seg
         return _undecided("too few reads in the stretch", stamps)
     coef, r_read, rss_read = spline.fit(x, yy)
     v = spline.slope(coef, x)
-    read = (stamps, x, yy, spline, r_read, rss_read, v, math.sqrt(rss_read / (n - p)))
+    read = (stamps, x, yy, spline, r_read, rss_read, v, math.sqrt(rss_read / (n - p)), {})
     _last_read[:] = [(t.copy(), y.copy(), s, read)]
     return read
 
@@ -240,7 +239,7 @@ def measure_clock(
     read = _read_stretch(np.asarray(t, dtype=np.float64), np.asarray(y, dtype=np.float64), s)
     if isinstance(read, SegmentClock):
         return read
-    t, x, yy, spline, r_read, rss_read, v, noise_read = read
+    t, x, yy, spline, r_read, rss_read, v, noise_read, done = read
     n, t_a, t_b = len(x), float(t[0]), float(t[-1])
 
     def no_hold(rate: float) -> SegmentClock:
@@ -250,13 +249,15 @@ def measure_clock(
             return SegmentClock(False, nan, nan, nan, nan, t_a, t_b, n, noise_read)
         return _undecided("the motion is too slow to tell", t, noise_read)
 
-    if prior is not None:
+    if prior is not None and (rate_hz, prior) not in done:
         period = 1.0 / (float(rate_hz) if rate_hz is not None else prior[1])
         phase = prior[0] - t_a - math.floor((prior[0] - t_a) / period) * period
-        return _finish(
+        done[rate_hz, prior] = _finish(
             x, yy, spline=spline, phase=phase, period=period, rss_read=rss_read,
             no_hold=no_hold, t_a=t_a, t_b=t_b, fixed=rate_hz, verify=True,
         )  # fmt: skip
+    if prior is not None:
+        return done[rate_hz, prior]
     # 1. each read's internal sample time, up to the curve's local shift
     tau = x + r_read / v
     if rate_hz is None:
