@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from legdrop_analysis.order_stats import median
 from legdrop_daq.as5311 import INTERNAL_RATE_HZ
 
 #: The residual at the read stamps over the residual at the lattice's times
@@ -107,7 +108,7 @@ def fast_stretch(t: np.ndarray, y: np.ndarray, s: ClockSettings) -> slice | None
     n = len(t)
     if n < 16:
         return None
-    step = max(1, round(0.002 / max(float(np.median(np.diff(t[: min(n, 200)]))), 1e-6)))
+    step = max(1, round(0.002 / max(float(median(np.diff(t[: min(n, 200)]))), 1e-6)))
     idx = np.arange(0, n, step)
     if len(idx) < 3:
         return None
@@ -132,35 +133,49 @@ class _Spline:
         self.pieces = max(1, math.ceil((x1 - x0) / knot_s - 1e-9))
         self.x0, self.h = x0, (x1 - x0) / self.pieces
         self.size = self.pieces + 3
+        self._last: tuple | None = None  # (y, x, fit): see fit
 
     def _local(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         u = (np.asarray(x, dtype=np.float64) - self.x0) / self.h
-        j = np.clip(np.floor(u), 0, self.pieces - 1).astype(np.intp)
+        j = np.minimum(np.maximum(np.floor(u), 0.0), self.pieces - 1).astype(np.intp)
         return j, u - j
 
+    @staticmethod
+    def _weights(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        u2, u3, v = u * u, u * u * u, 1 - u
+        return (v * v * v / 6.0, (3 * u3 - 6 * u2 + 4) / 6.0,
+                (-3 * u3 + 3 * u2 + 3 * u + 1) / 6.0, u3 / 6.0)  # fmt: skip
+
     def basis(self, x: np.ndarray) -> np.ndarray:
+        """The design matrix (len(x) x size), filled by flat index."""
         j, u = self._local(x)
-        u2, u3 = u * u, u * u * u
-        w = (
-            np.stack(((1 - u) ** 3, 3 * u3 - 6 * u2 + 4, -3 * u3 + 3 * u2 + 3 * u + 1, u3), axis=1)
-            / 6.0
-        )
-        b = np.zeros((len(u), self.size))
-        rows = np.arange(len(u))[:, None]
-        b[rows, j[:, None] + np.arange(4)[None, :]] = w
-        return b
+        b = np.zeros(len(u) * self.size)
+        at = np.arange(0, len(u) * self.size, self.size) + j
+        for i, w in enumerate(self._weights(u)):
+            b[at + i] = w
+        return b.reshape(len(u), self.size)
 
     def fit(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """(coefficients, residuals, rss) of y against the spline at x (normal
-        equations: a B-spline's are well conditioned when every piece holds
-        samples)."""
+        """(coefficients, residuals, rss) of y against the spline at x (normal equations:
+        a B-spline's are well conditioned when every piece holds samples); the
+        last fit is kept (the phase search and the consistency check ask in turn)."""
+        last = self._last
+        if last is not None and last[0] is y and np.array_equal(last[1], x):
+            return last[2]
         b = self.basis(x)
         try:
             coef = np.linalg.solve(b.T @ b, b.T @ y)
         except np.linalg.LinAlgError:
             coef, *_ = np.linalg.lstsq(b, y, rcond=None)
         r = y - b @ coef
-        return coef, r, float(r @ r)
+        self._last = (y, x, (coef, r, float(r @ r)))
+        return self._last[2]
+
+    def value(self, coef: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """The curve at x (its four coefficients per point, no design matrix)."""
+        j, u = self._local(x)
+        w0, w1, w2, w3 = self._weights(u)
+        return w0 * coef[j] + w1 * coef[j + 1] + w2 * coef[j + 2] + w3 * coef[j + 3]
 
     def slope(self, coef: np.ndarray, x: np.ndarray) -> np.ndarray:
         j, u = self._local(x)
@@ -173,6 +188,36 @@ def assign(x: np.ndarray, phase: float, period: float) -> np.ndarray:
     """Internal sample times of reads at ``x``: the latest ``phase + k period``
     not after each read."""
     return phase + np.floor((x - phase) / period) * period
+
+
+#: the last stretch read: contact_clock reads the flight after a contact at up to three clocks
+_last_read: list[tuple[np.ndarray, np.ndarray, ClockSettings, tuple]] = []
+
+
+def _read_stretch(t: np.ndarray, y: np.ndarray, s: ClockSettings) -> tuple | SegmentClock:
+    """Step 1's curve through the fast reads at their stamps (stamps, x, heights, spline,
+    residuals, rss, slope, noise; x and heights from the first; the clocks read from
+    it so far), or why the stretch cannot tell; the last stretch's is kept."""
+    for t_last, y_last, s_last, read in _last_read:
+        if s_last == s and np.array_equal(t_last, t) and np.array_equal(y_last, y):
+            return read
+    part = fast_stretch(t, y, s)
+    if part is None:
+        return _undecided(
+            f"no {s.min_span_s * 1e3:g} ms of motion faster than {s.min_speed_mps:g} m/s", t
+        )
+    stamps = t[part]
+    x, yy = stamps - stamps[0], y[part] - y[part][0]
+    # (from a period before the first read: its sample may be that old)
+    spline = _Spline(-1.5 / s.nominal_rate_hz, float(x[-1]), s.knot_s)
+    n, p = len(x), spline.size
+    if n < 4 * p:
+        return _undecided("too few reads in the stretch", stamps)
+    coef, r_read, rss_read = spline.fit(x, yy)
+    v = spline.slope(coef, x)
+    read = (stamps, x, yy, spline, r_read, rss_read, v, math.sqrt(rss_read / (n - p)), {})
+    _last_read[:] = [(t.copy(), y.copy(), s, read)]
+    return read
 
 
 def measure_clock(
@@ -191,24 +236,11 @@ def measure_clock(
     as a hold would (the clock has moved) is refused (``NOT_READ``). See
     the module doc."""
     s = settings or ClockSettings()
-    t = np.asarray(t, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    part = fast_stretch(t, y, s)
-    if part is None:
-        return _undecided(
-            f"no {s.min_span_s * 1e3:g} ms of motion faster than {s.min_speed_mps:g} m/s", t
-        )
-    t, y = t[part], y[part]
-    t_a, t_b = float(t[0]), float(t[-1])
-    x, yy = t - t_a, y - y[0]
-    # (from a period before the first read: its sample may be that old)
-    spline = _Spline(-1.5 / s.nominal_rate_hz, float(x[-1]), s.knot_s)
-    n, p = len(x), spline.size
-    if n < 4 * p:
-        return _undecided("too few reads in the stretch", t)
-    coef, r_read, rss_read = spline.fit(x, yy)
-    v = spline.slope(coef, x)
-    noise_read = math.sqrt(rss_read / (n - p))
+    read = _read_stretch(np.asarray(t, dtype=np.float64), np.asarray(y, dtype=np.float64), s)
+    if isinstance(read, SegmentClock):
+        return read
+    t, x, yy, spline, r_read, rss_read, v, noise_read, done = read
+    n, t_a, t_b = len(x), float(t[0]), float(t[-1])
 
     def no_hold(rate: float) -> SegmentClock:
         # Would a hold show at this speed? Its sawtooth against the noise.
@@ -217,13 +249,15 @@ def measure_clock(
             return SegmentClock(False, nan, nan, nan, nan, t_a, t_b, n, noise_read)
         return _undecided("the motion is too slow to tell", t, noise_read)
 
-    if prior is not None:
+    if prior is not None and (rate_hz, prior) not in done:
         period = 1.0 / (float(rate_hz) if rate_hz is not None else prior[1])
         phase = prior[0] - t_a - math.floor((prior[0] - t_a) / period) * period
-        return _finish(
+        done[rate_hz, prior] = _finish(
             x, yy, spline=spline, phase=phase, period=period, rss_read=rss_read,
             no_hold=no_hold, t_a=t_a, t_b=t_b, fixed=rate_hz, verify=True,
         )  # fmt: skip
+    if prior is not None:
+        return done[rate_hz, prior]
     # 1. each read's internal sample time, up to the curve's local shift
     tau = x + r_read / v
     if rate_hz is None:
@@ -242,7 +276,7 @@ def measure_clock(
     if rate_hz is None:
         period, offset = _weighted_line(k, tau, v * v)
     else:
-        offset = float(np.median(tau - k * period))
+        offset = float(median(tau - k * period))
     # 3. the phase: the candidate that puts the positions on a smooth curve,
     # then the lattices that assign every read as it does
     ages = x - (offset + k * period)
@@ -284,7 +318,7 @@ def _finish(
             break  # the region's lattice assigns every read as the search did
     tau_fit = assign(x, phase, period)
     _, r_fit, rss = spline.fit(tau_fit, yy)
-    noise = 1.4826 * float(np.median(np.abs(r_fit)))
+    noise = 1.4826 * float(median(np.abs(r_fit)))
     # 4. the verdict
     if not s_fixed and rss_read < HOLD_RATIO * rss:
         return no_hold(1.0 / period)
@@ -376,7 +410,7 @@ def _weighted_line(k: np.ndarray, tau: np.ndarray, w: np.ndarray) -> tuple[float
         sw = np.sqrt(w[keep])
         (slope, intercept), *_ = np.linalg.lstsq(a * sw[:, None], tau[keep] * sw, rcond=None)
         r = tau - (slope * k + intercept)
-        scale = 1.4826 * float(np.median(np.abs(r[keep] - np.median(r[keep]))))
+        scale = 1.4826 * float(median(np.abs(r[keep] - median(r[keep]))))
         bad = np.abs(r) > 5 * max(scale, 1e-9)
         if not (bad & keep).any():
             break
@@ -401,8 +435,8 @@ def _best_phase(
     for _ in range(3):
         base = assign(x, start, period)
         coef, r_here, rss = spline.fit(base, y)
-        r_before = y - spline.basis(base - period) @ coef
-        r_after = y - spline.basis(base + period) @ coef
+        r_before = y - spline.value(coef, base - period)
+        r_after = y - spline.value(coef, base + period)
         here2 = r_here * r_here
         ages = x - base  # in [0, period)
         order = np.argsort(ages)
@@ -432,7 +466,7 @@ def _consistent(
     (a read whose latch fell on the other side of an internal sample than
     its stamp says sits one period off: far beyond the noise)."""
     _, r, _rss = spline.fit(assign(x, phase, period), y)
-    sigma = 1.4826 * float(np.median(np.abs(r)))
+    sigma = 1.4826 * float(median(np.abs(r)))
     return np.abs(r) <= 6.0 * max(sigma, 1e-9)
 
 
