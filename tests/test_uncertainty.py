@@ -158,6 +158,37 @@ def test_sampling_term_against_the_trapezoids_error_over_random_phases():
     assert math.sqrt(np.mean(estimates)) == pytest.approx(rms_error, rel=0.15)
 
 
+@pytest.mark.parametrize("end", ["touch_down", "lift_off"])
+def test_sampling_term_does_not_grow_when_an_end_falls_next_to_a_force_sample(end):
+    # A smooth contact force (a sine on a step) at 1 kHz, smoothed over 5
+    # samples: touch-down (or lift-off) put a fraction of a microsecond before
+    # a force sample joins an extrapolated value to a smoothed one, whose
+    # difference over that sliver is no kink of the force. The term must be
+    # what it is with the end half an interval or more away.
+    rate, contact = 1.0, 0.04
+    te = np.arange(-5e-3, 50e-3, 1.25e-4)
+    ye = 0.3 - rate * te
+    tf = np.arange(-5e-3, 50e-3, 1e-3) + 0.3e-3
+    inside = (tf > 0) & (tf < contact)
+    ff = np.where(inside, 60.0 * np.sin(np.pi * np.clip(tf, 0, contact) / contact) + 5.0, 0.0)
+
+    def sigma(gap: float) -> float:
+        t_td, t_end = float(tf[inside][0]) - 0.6e-3, float(tf[inside][-1]) + 0.6e-3
+        if end == "touch_down":
+            t_td = float(tf[inside][0]) - gap
+        else:
+            t_end = float(tf[inside][-1]) + 1e-3 - gap
+        kw = dict(
+            t_touch_down=t_td, y_touch_down=0.3 - rate * t_td, t_end=t_end, lifted_off=True,
+            encoder_span=1, force_span=5, force_touch_down=None,
+        )  # fmt: skip
+        return math.sqrt(sampling_covariance(loop_weights(te, ye, tf, ff, **kw), pulse=False)[1, 1])
+
+    reference = [sigma(gap) for gap in (0.5e-3, 0.7e-3, 0.9e-3)]
+    for gap in (0.2e-6, 2e-6, 40e-6):
+        assert sigma(gap) == pytest.approx(np.mean(reference), rel=0.25), gap
+
+
 def test_force_zero_of_noise_free_readings_is_known_to_a_step_over_sqrt_12():
     step = 0.0977
     rng = np.random.default_rng(4)

@@ -78,6 +78,10 @@ KINK_SPREAD = 1.0 / (2.0 * math.sqrt(180.0))
 #: 1 - 2 u + 2 u^2 of s^2, 2/3 on average; the samples' slope changes are
 #: scaled back by the root of the inverse.
 KINK_SPLIT = math.sqrt(1.5)
+#: An end of the loop (touch-down, lift-off) closer than this part of the
+#: force's sample interval to a force sample makes no interval of its own
+#: for the sampling term (its slope to that sample is no kink of the force).
+SLIVER = 0.5
 #: Touch-down sources whose time is taken from the position's onset fit, and
 #: those that come from the force samples (they move with the force stamps).
 FROM_POSITION = ("position",)
@@ -444,6 +448,18 @@ def sampling_covariance(weights: LoopWeights, *, pulse: bool) -> np.ndarray:
     doc): each force knot's change of slope s, an error of KINK_SPREAD
     KINK_SPLIT |s| h^2 |dc/dt| at it, the knots independent."""
     t, f, rate = weights.force_knot_t, weights.force_knot_n, weights.compression_rate
+    if len(t) > 3:
+        # Touch-down or the end a sliver away from a force sample: the two
+        # values (an extrapolation and a smoothed sample) differ by far more
+        # than the force moves in that time, and their "slope" is no kink of
+        # the force; the sample stands for the end (what the sliver holds is
+        # a force times its length, nothing of the sampling).
+        typical = float(np.median(np.diff(t)))
+        keep = np.ones(len(t), dtype=bool)
+        keep[0] = t[1] - t[0] >= SLIVER * typical
+        keep[-1] = t[-1] - t[-2] >= SLIVER * typical
+        if not keep.all():
+            t, f, rate = t[keep], f[keep], rate[keep]
     if pulse and len(t) > 2:
         # the flight sample before the pulse's first knot: the force was zero there too
         h = t[2] - t[1]
