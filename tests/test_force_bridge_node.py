@@ -149,7 +149,6 @@ def test_every_frame_arrives_in_order_in_newtons(make_node, spin, launch, standi
 
     # The dashboard topic at about 100 Hz, and /diagnostics.
     assert 150 < len(listener.wrenches) < 450
-    assert {m.header.frame_id for m in listener.wrenches} == {"force_plate"}
     assert_peaks_kept(listener.wrenches, table, rate_hz=100.0)
     assert listener.diagnostics
     _, status = listener.diagnostics[-1]

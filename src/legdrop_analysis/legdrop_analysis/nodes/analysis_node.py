@@ -46,6 +46,7 @@ false = no legdrop/contact).
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from typing import Any
@@ -91,7 +92,6 @@ from legdrop_daq.contract import (
     parse_condition,
     rclpy_qos,
 )
-from legdrop_daq.contract.dashboard_cdr import JointStateCdr
 from legdrop_daq.node_main import run_node
 from legdrop_daq.nodes.cdr import rclpy_batches
 from legdrop_daq.params import check_float, warn_unknown_parameters
@@ -236,7 +236,9 @@ class AnalysisNode(Node):
         self._budget = RowBudget()
         self._resets_reported = 0
         self._contact = self.create_publisher(JointState, CONTACT_TOPIC, rclpy_qos(CONTACT_QOS))
-        self._contact_cdr = JointStateCdr([LEG_JOINT])
+        self._contact_msg = JointState(
+            name=[LEG_JOINT], position=[0.0], velocity=[0.0], effort=[0.0]
+        )
         self._diagnostics = self.create_publisher(
             DiagnosticArray, DIAGNOSTICS_TOPIC, rclpy_qos(DIAGNOSTICS_QOS)
         )
@@ -317,8 +319,7 @@ class AnalysisNode(Node):
                 "legdrop/contact thinned: the streams come faster than real time"
                 " (counted in /diagnostics, contact_rows_thinned)"
             )
-        # their bytes, not message objects (contract.dashboard_cdr)
-        encode, publish = self._contact_cdr.encode, self._contact.publish
+        msg = self._contact_msg  # one message, refilled: publish serialises it
         for stamp, c, rate, f in zip(
             rows.stamp_s.tolist(),
             rows.compression_m.tolist(),
@@ -326,7 +327,11 @@ class AnalysisNode(Node):
             rows.force_n.tolist(),
             strict=True,
         ):
-            publish(encode(stamp, (c,), (rate,), (f,)))
+            sec = math.floor(stamp)
+            msg.header.stamp.sec = sec
+            msg.header.stamp.nanosec = min(round((stamp - sec) * 1e9), 999_999_999)
+            msg.position[0], msg.velocity[0], msg.effort[0] = c, rate, f
+            self._contact.publish(msg)
 
     def _publish(self, results: list[DropResult]) -> None:
         for note in self.analyser.notes:

@@ -7,8 +7,7 @@ acquisition nodes (legdrop_daq), the simulator (legdrop_sim) and the analysis
 
 One module per job: :mod:`.names` (topic and joint names), :mod:`.qos`,
 :mod:`.flags`, :mod:`.tables` (batches and the work loop), :mod:`.cdr`
-(batches from their serialised bytes), :mod:`.dashboard_cdr` (the joint
-state and wrench messages as their bytes), :mod:`.topics` (each topic's type
+(batches from their serialised bytes), :mod:`.topics` (each topic's type
 and QoS), :mod:`.condition` and :mod:`.errors`; this
 package re-exports them all. Nothing here imports rclpy or rosbags at import
 time, so the numerical cores and their tests use it without a ROS runtime.
@@ -16,7 +15,6 @@ time, so the numerical cores and their tests use it without a ROS runtime.
 
 from legdrop_daq.contract.cdr import CdrBatches
 from legdrop_daq.contract.condition import DROP_MODES, Condition, parse_condition
-from legdrop_daq.contract.dashboard_cdr import JointStateCdr, WrenchStampedCdr, stamp_parts
 from legdrop_daq.contract.errors import BatchError, ConditionError, ContractError
 from legdrop_daq.contract.flags import EncoderFlag, ForceFlag
 from legdrop_daq.contract.names import (
@@ -96,15 +94,12 @@ __all__ = [
     "ContractError",
     "EncoderFlag",
     "ForceFlag",
-    "JointStateCdr",
     "QosSpec",
     "TableLayout",
     "TopicSpec",
-    "WrenchStampedCdr",
     "diagnostics_status_name",
     "parse_condition",
     "rclpy_qos",
     "rosbags_qos",
-    "stamp_parts",
     "topic_spec",
 ]

@@ -41,6 +41,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -53,7 +54,6 @@ from legdrop_daq.contract import (
     VALUE,
     diagnostics_status_name,
 )
-from legdrop_daq.contract.dashboard_cdr import JointStateCdr
 from legdrop_daq.encoder import as5311
 from legdrop_daq.encoder.backends import BACKENDS, BackendConfig, EncoderHardwareError
 from legdrop_daq.encoder.emulator import SineMotion, TrajectoryMotion
@@ -132,7 +132,6 @@ class EncoderNode(Node):
         )
         if not self.joint_name:
             raise ValueError("parameter joint_name must not be empty")
-        self._joint_state_cdr = JointStateCdr([self.joint_name], effort=False)
         dashboard_rate_hz = declare_float(
             self, "dashboard_rate_hz", 100.0, "joint_state rate, at most one per batch; 0 = off",
             minimum=0.0, maximum=1000.0, **ro,
@@ -361,14 +360,14 @@ class EncoderNode(Node):
         good = table[np.isfinite(table[:, VALUE])]
         if not len(good):
             return
+        msg = JointState()
+        msg.header.stamp = Time(nanoseconds=round(good[-1, STAMP] * 1e9)).to_msg()
+        msg.name = [self.joint_name]
+        msg.position = [float(good[-1, VALUE])]
         span = good[-1, STAMP] - good[0, STAMP]
         velocity = (good[-1, VALUE] - good[0, VALUE]) / span if span > 0 else 0.0
-        # its bytes, not a message object (contract.dashboard_cdr)
-        self._joint_state.publish(
-            self._joint_state_cdr.encode(
-                float(good[-1, STAMP]), (float(good[-1, VALUE]),), (float(velocity),)
-            )
-        )
+        msg.velocity = [float(velocity)]
+        self._joint_state.publish(msg)
 
     def _publish_diagnostics(self) -> None:
         with self._work_lock:

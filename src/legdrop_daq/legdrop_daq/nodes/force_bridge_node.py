@@ -34,6 +34,7 @@ import time
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -48,7 +49,6 @@ from legdrop_daq.contract import (
     FORCE_WRENCH_TOPIC,
     diagnostics_status_name,
 )
-from legdrop_daq.contract.dashboard_cdr import WrenchStampedCdr
 from legdrop_daq.force.bridge import ForceBridge, Tare
 from legdrop_daq.force.calibration import UNO_DEFAULT_REFERENCE_V, ForceCalibration
 from legdrop_daq.force.peaks import Peak, PeakKeeper
@@ -68,6 +68,11 @@ from legdrop_daq.nodes.sensor_streams import sensor_streams
 
 _CALIBRATION = ("newtons_per_volt", "zero_n", "adc_reference_v")
 _DIAGNOSTICS_PERIOD_S = 1.0
+
+
+def _time_msg(stamp_s: float) -> Time:
+    sec = math.floor(stamp_s)
+    return Time(sec=int(sec), nanosec=min(round((stamp_s - sec) * 1e9), 999_999_999))
 
 
 class ForceBridgeNode(Node):
@@ -128,7 +133,6 @@ class ForceBridgeNode(Node):
         self.frame_id = declare_string(
             self, "frame_id", "force_plate", "frame of legdrop/force/wrench", **ro
         )
-        self._wrench_cdr = WrenchStampedCdr(self.frame_id)
         usb_latency_s = declare_float(
             self,
             "usb_latency_s",
@@ -305,8 +309,11 @@ class ForceBridgeNode(Node):
             self.finished.set_result(True)
 
     def _publish_wrench(self, stamp_s: float, force_n: float) -> None:
-        # its bytes, not a message object (contract.dashboard_cdr)
-        self._wrench_pub.publish(self._wrench_cdr.encode(stamp_s, (0.0, 0.0, force_n)))
+        msg = WrenchStamped()
+        msg.header.stamp = _time_msg(stamp_s)
+        msg.header.frame_id = self.frame_id
+        msg.wrench.force.z = force_n
+        self._wrench_pub.publish(msg)
 
     def _figures(self) -> dict[str, Any]:
         bridge = self.bridge
