@@ -458,3 +458,16 @@ def slow_cut_truth(leg: Leg, c_star: float, speed: float) -> float:
     load = 0.5 * k * c_star**2 + (d * speed + f0) * c_star
     unload = 0.5 * k * (c_star**2 - c_lo**2) - f0 * (c_star - c_lo)
     return load - unload
+
+
+def contact_arrays(seed: int = 1):
+    """A contact on a uniform 8 kHz / 1 kHz grid: a hip parabola, a damped
+    half-sine force with a step at touch-down, noise on both."""
+    rng = np.random.default_rng(seed)
+    te = np.arange(-0.01, 0.09, 1 / 8000) + 3e-5
+    u = np.clip(te, 0.0, None)
+    ye = 0.3 - 1.5 * u + 20.0 * u * u + rng.normal(0.0, 1e-6, len(te))
+    tf = np.arange(-0.01, 0.09, 1e-3) + 4.1e-4
+    inside = (tf > 0) & (tf < 0.07)
+    ff = np.where(inside, 40 * np.sin(np.pi * np.clip(tf, 0, 0.07) / 0.07) + 5, 0.0)
+    return te, ye, tf, ff + rng.normal(0.0, 0.1, len(tf))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from analytic_drops import contact_arrays
 
 from legdrop_analysis.loop_sensitivity import LoopSensitivity
 from legdrop_analysis.work_loop import compute_work_loop
@@ -19,22 +20,9 @@ from legdrop_analysis.work_loop import compute_work_loop
 H = 1e-8  # s (or a stretch of 1e-8)
 
 
-def contact(seed: int = 3):
-    """A contact on 8 kHz / 1 kHz grids: a hip parabola, a damped half-sine
-    force with a step at touch-down, noise on both."""
-    rng = np.random.default_rng(seed)
-    te = np.arange(-0.01, 0.09, 1 / 8000) + 3e-5
-    u = np.clip(te, 0.0, None)
-    ye = 0.3 - 1.5 * u + 20.0 * u * u + rng.normal(0.0, 1e-6, len(te))
-    tf = np.arange(-0.01, 0.09, 1e-3) + 4.1e-4
-    inside = (tf > 0) & (tf < 0.07)
-    ff = np.where(inside, 40 * np.sin(np.pi * np.clip(tf, 0, 0.07) / 0.07) + 5, 0.0)
-    return te, ye, tf, ff + rng.normal(0.0, 0.1, len(tf))
-
-
 @pytest.mark.parametrize(("lifted", "f_td"), [(True, None), (True, 0.0), (False, None)])
 def test_time_derivatives_are_the_loops_own(lifted, f_td):
-    te, ye, tf, ff = contact()
+    te, ye, tf, ff = contact_arrays(3)
     t_td, y_td, v_td, t_end, t_ref = 2e-5, 0.3, -1.5, 0.0701, 0.004
     spans = {"encoder_span": 9, "force_span": 3}
 
@@ -79,7 +67,7 @@ def test_time_derivatives_are_the_loops_own(lifted, f_td):
 
 def test_knots_that_coincide_are_left_to_the_differences():
     """A force stamp on an encoder stamp: the closed form says it cannot tell."""
-    te, ye, tf, ff = contact()
+    te, ye, tf, ff = contact_arrays(3)
     tf = tf.copy()
     tf[20] = te[np.searchsorted(te, tf[20])]
     closed = LoopSensitivity(

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 import pytest
-from analytic_drops import Leg, Sensors, drop_sequence, feed, sample
+from analytic_drops import Leg, Sensors, contact_arrays, drop_sequence, feed, sample
 
 from legdrop_analysis.alignment import LagFitSettings
 from legdrop_analysis.composition import Stat, compose, shared_lag_part
@@ -37,19 +37,6 @@ from legdrop_analysis.uncertainty import (
     slope,
 )
 from legdrop_analysis.work_loop import compute_work_loop
-
-
-def contact_arrays(seed: int = 1):
-    """A contact on a uniform 8 kHz / 1 kHz grid: a hip parabola, a damped
-    half-sine force with a step at touch-down, noise on both."""
-    rng = np.random.default_rng(seed)
-    te = np.arange(-0.01, 0.09, 1 / 8000) + 3e-5
-    u = np.clip(te, 0.0, None)
-    ye = 0.3 - 1.5 * u + 20.0 * u * u + rng.normal(0.0, 1e-6, len(te))
-    tf = np.arange(-0.01, 0.09, 1e-3) + 4.1e-4
-    inside = (tf > 0) & (tf < 0.07)
-    ff = np.where(inside, 40 * np.sin(np.pi * np.clip(tf, 0, 0.07) / 0.07) + 5, 0.0)
-    return te, ye, tf, ff + rng.normal(0.0, 0.1, len(tf))
 
 
 @pytest.mark.parametrize(("lifted", "f_td"), [(True, None), (True, 0.0), (False, None)])

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from legdrop_analysis.filters import moving_average
+from legdrop_analysis.loop_weights import prefix_weights
 from legdrop_analysis.touch_down import extrapolate_start, line_fit
 from legdrop_analysis.work_loop import end_knots
 
@@ -36,19 +37,6 @@ def _segments(knots: np.ndarray, at: np.ndarray) -> tuple[np.ndarray, np.ndarray
     a = np.minimum(np.maximum(knots.searchsorted(at, side="right") - 1, 0), len(knots) - 2)
     span = knots[a + 1] - knots[a]
     return a, (at - knots[a]) / span, span
-
-
-def _prefix(c: np.ndarray, f: np.ndarray, stop: int) -> tuple[np.ndarray, np.ndarray]:
-    """d/df and d/dc of sum_{k < stop} (f_k + f_{k+1}) / 2 * (c_{k+1} - c_k)."""
-    wf, wc = np.zeros(len(c)), np.zeros(len(c))
-    if stop > 0:
-        dc = np.diff(c[: stop + 1])
-        fm = 0.5 * (f[:stop] + f[1 : stop + 1])
-        wf[:stop] += 0.5 * dc
-        wf[1 : stop + 1] += 0.5 * dc
-        wc[:stop] -= fm
-        wc[1 : stop + 1] += fm
-    return wf, wc
 
 
 class LoopSensitivity:
@@ -112,7 +100,7 @@ class LoopSensitivity:
         if not lifted_off and len(fs) > 1:
             self.end_f = float((fs[-1] - fs[-2]) / (tf[-1] - tf[-2]))
         k_ms = int(np.argmax(c))
-        w = [_prefix(c, f, k_ms), _prefix(c, f, n - 1 if lifted_off else k_ms)]
+        w = [prefix_weights(c, f, k_ms), prefix_weights(c, f, n - 1 if lifted_off else k_ms)]
         self.w_f = np.stack([wf for wf, _ in w], axis=1)  # (knots, the two energies)
         self.w_c = np.stack([wc for _, wc in w], axis=1)
         # the knots whose value is read off a segment that ends at touch-down or

@@ -103,7 +103,7 @@ def _gradient(f: np.ndarray, x: np.ndarray) -> np.ndarray:
     return out
 
 
-def _prefix_weights(c: np.ndarray, f: np.ndarray, stop: int) -> tuple[np.ndarray, np.ndarray]:
+def prefix_weights(c: np.ndarray, f: np.ndarray, stop: int) -> tuple[np.ndarray, np.ndarray]:
     """d/df and d/dc of sum_{k < stop} (f_k + f_{k+1}) / 2 * (c_{k+1} - c_k)."""
     n = len(c)
     wf, wc = np.zeros(n), np.zeros(n)
@@ -169,7 +169,7 @@ def loop_weights(
     wf = np.zeros((len(t), 2))
     wc = np.zeros((len(t), 2))
     for col, stop in enumerate((k_ms, len(t) - 1)):
-        wf[:, col], wc[:, col] = _prefix_weights(c, f, stop)
+        wf[:, col], wc[:, col] = prefix_weights(c, f, stop)
     # onto the knots of each signal
     wfv = _interp_transpose(t, ft, wf)
     wcv = _interp_transpose(t, ct, wc)
