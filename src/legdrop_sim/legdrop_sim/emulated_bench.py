@@ -75,19 +75,15 @@ class EmulatedBenchConfig:
     #: time between starting the nodes and the campaign's t = 0; :meth:`EmulatedBench.start`
     #: waits until the nodes run and refuses to go on if that took longer
     lead_s: float = 6.0
-    #: SCHED_FIFO priority of the encoder's sampler (0 = normal scheduling).
-    #: As on the bench (config/bench.yaml, the Pi recipe): sharing two cores
-    #: with the other nodes at normal priority, the 8 kHz reads came in
-    #: bursts with holes of 1 to 4.5 ms (about 40 a second; 17 to 27 % of
-    #: them late), at priority 50 under 1 % late and 1 to 9 holes over 1 ms
-    #: in 20 s. Where the priority is not permitted the node says so and
-    #: samples at normal priority.
+    #: SCHED_FIFO priority of the encoder's sampler (0 = normal scheduling),
+    #: as on the bench (config/bench.yaml): at normal priority beside the
+    #: other nodes the 8 kHz reads come in bursts with holes of milliseconds
+    #: (docs/emulated-bench.md). Where the priority is not permitted the node
+    #: says so and samples at normal priority.
     encoder_rt_priority: int = 50
     #: The sampler's busy-wait before each deadline (the node's spin_s, its
-    #: default). Sleeping instead (0) left 2.3 % of the reads late instead
-    #: of under 1 % and saved 40 % of a core, but in the two full runs with
-    #: it the force stamps' lag wandered more (up to 0.76 ms, against 0.51 ms
-    #: in three runs with the busy-wait).
+    #: default): sleeping instead costs less CPU but leaves more reads late
+    #: and the force stamps' lag wandering more (docs/emulated-bench.md).
     encoder_spin_s: float = 50e-6
     #: SCHED_FIFO priority of the Arduino stand-in's sending thread (0 =
     #: normal scheduling): like the hardware, it keeps its rate on a busy host.
