@@ -272,15 +272,18 @@ class DropAnalyser:
         # A read whose internal sample the clock is not sure of is put at the
         # candidate its neighbours agree with (one a period off kinks the
         # curve the lag's acceleration is read from and bends the touch-down
-        # fit; a clock known to 3 us puts 1 read in 8 in doubt), or left out.
+        # fit; a clock known to 3 us puts 1 read in 8 in doubt). One without
+        # such neighbours keeps the clock's sample time and stays out of the
+        # lag's fit only: a clock sure of nothing (a leg at rest, no motion to
+        # read it from) must not take the contact's positions away.
         te, known = clock.resolved_times(te, ye, LAG_SURE_SIGMAS)
         # Reads that came late, one after the other, can return one internal
         # sample twice: it is one position, at one time (and a read put a
         # sample back must not come before one kept).
-        keep = known & np.concatenate(([True], te[1:] > np.maximum.accumulate(te)[:-1]))
-        if not keep.all():
-            te, ye = te[keep], ye[keep]
-        lag = self.timing.force_lag(te, ye, tf, ff, contact=contact, mass=mass, s=s)
+        once = np.concatenate(([True], te[1:] > np.maximum.accumulate(te)[:-1]))
+        if not once.all():
+            te, ye, known = te[once], ye[once], known[once]
+        lag = self.timing.force_lag(te[known], ye[known], tf, ff, contact=contact, mass=mass, s=s)
         if lag.warning:
             warnings.append(lag.warning)
         if lag.lag_s:
