@@ -49,16 +49,14 @@ def test_analysis_node_warns_about_a_mistyped_parameter(launch):
 
 
 def test_start_only_parameters_of_the_encoder_node_are_read_only(make_node):
+    # (make_node's teardown destroys the node: its drain stops, then its sampler)
     node = make_node(EncoderNode, parameter_overrides=[Parameter("backend", value="emulated")])
-    try:
-        (result,) = node.set_parameters([Parameter("rate_hz", value=4000.0)])
-        assert not result.successful
-        assert "read-only" in result.reason
-        assert node.get_parameter("rate_hz").value == 8000.0
-        (result,) = node.set_parameters([Parameter("zero_offset_m", value=0.01)])
-        assert result.successful  # this one acts at run time
-    finally:
-        node.sampler.close()
+    (result,) = node.set_parameters([Parameter("rate_hz", value=4000.0)])
+    assert not result.successful
+    assert "read-only" in result.reason
+    assert node.get_parameter("rate_hz").value == 8000.0
+    (result,) = node.set_parameters([Parameter("zero_offset_m", value=0.01)])
+    assert result.successful  # this one acts at run time
 
 
 def test_start_only_parameters_of_the_force_bridge_are_read_only(make_node, tmp_path):
