@@ -89,14 +89,22 @@ def test_a_drop_whose_samples_the_chain_lost_says_so(session, setup, mode):
 
 
 def test_composition_recovers_the_true_friction_within_2_mj(session):
+    # E_cfriction is the slow drops' loop (DESIGN.md 2), which takes a press
+    # slow enough for no viscous work. The simulated hand presses the
+    # 1214H damper fast enough for 1.6 to 1.9 mJ of it in each slow loop,
+    # which no loop can tell from friction: the truth is the free drops'
+    # friction plus that (an upper bound: the loop is cut at the free
+    # drops' compression).
     rows = composition(session)
     for setup in ("spring_only", "hydraulic_1214H"):
         free = session.truth[(setup, "free")]
         friction = np.mean([d.e_cfriction_j for d in free])
+        press = np.mean([d.e_viscous_j for d in session.truth[(setup, "slow")]])
         row = rows[setup]
         print(f"{setup}: E_cfriction {row.e_cfriction.mean * 1e3:.2f} mJ, true"
-              f" {friction * 1e3:.2f} mJ")  # fmt: skip
-        assert abs(row.e_cfriction.mean - friction) < 2e-3
+              f" {friction * 1e3:.2f} mJ, the presses' viscous work"
+              f" {press * 1e3:.2f} mJ")  # fmt: skip
+        assert abs(row.e_cfriction.mean - (friction + press)) < 2e-3
 
 
 def test_force_and_position_stay_aligned_across_the_two_device_clocks(session):
