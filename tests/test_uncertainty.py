@@ -274,22 +274,29 @@ def test_a_lag_fit_the_noise_moved_is_not_trusted_beyond_its_error():
     # uncertainty without a warning saying why.
     seq = drop_sequence(DAMPED, drops=1, bounces=0)
     truth = seq.truths[0].energy
-    lags, stds = [], []
+    lags, stds, accepted = [], [], 0
     for seed in range(80):
         _, r = analytic_results(DAMPED, FORCE_NOISE_ONLY, seed, seq)
         f = r.figures
         lags.append(f["force_lag_fit_s"])
         stds.append(f["force_lag_fit_std_s"])
+        if f["force_lag_fit_refused"] is None:
+            # used with the error it states, and that is weak: WARN
+            accepted += 1
+            assert f["force_lag_s"] == f["force_lag_fit_s"], f["force_lag_from"]
+            assert any("force lag is poorly determined" in w for w in r.warnings), r.warnings
         if not r.warnings:
             error = f["e_effective_j"] - truth
             assert abs(error) < 3.5 * f["e_effective_uncertainty_j"], (seed, error)
     # The fits' stated errors come from the force's noise, not from how it
     # happened to fall: none claims a small fraction of their actual RMS
-    # error about the true lag (0), so none is accepted here (the 50 us
-    # limit); the residuals' spread alone had let a 6-sigma-off fit through.
+    # error about the true lag (0), and few come under the limit at which a
+    # fit is used (a tenth of the force's sample interval, beyond which the
+    # loop is not linear in the lag: here 150 us off moved it by 40 mJ); the
+    # residuals' spread alone had let a 6-sigma-off fit through.
     rms_error = math.sqrt(np.mean(np.square(lags)))
     assert min(stds) > 0.25 * rms_error
-    assert min(stds) > LagFitSettings().max_std_s
+    assert accepted == sum(std <= LagFitSettings().max_std_s for std in stds) < 10
 
 
 def test_a_force_lag_wrong_beyond_its_error_is_warned_about():

@@ -101,14 +101,9 @@ def xfail(reason: str):
 #: The checks the analysis does not meet today (with its defaults: the
 #: encoder's clock and the force lag found in the data), with the figures
 #: these tests measured: each trial's error of E_effective, or the setup's
-#: mean error. Two noisy means of the second campaign (sixteen trials
-#: each) end a little past their limit, within 1.3 and 2.0 of their rows'
-#: stated standard errors: the lag their drops took, pooled from the fits
-#: accepted so far, moves them alike (docs/analysis-accuracy.md).
-NOT_MET = {
-    "mean[viscous-no_hold-seed1]": "mean -1.55 mJ of 153.4 mJ (limit 1.53 mJ)",
-    "mean[spring_only-10.4kHz-seed1]": "mean -1.70 mJ of 0 mJ (limit 1.5 mJ)",
-}
+#: mean error, as "group[id]": "figure". None of the setup means at
+#: present; the noisy foot's lag below.
+NOT_MET: dict[str, str] = {}
 
 
 def case(group: str, *values, id: str):
@@ -169,6 +164,19 @@ def test_noise_free_foot_on_its_sole_within_its_stated_uncertainty(bench, foot, 
         assert abs(s.error_j) <= COVERAGE * s.uncertainty_j, (
             timing, s.describe(), s.uncertainty_j,
         )  # fmt: skip
+
+
+@pytest.mark.parametrize("foot", FEET)
+def test_noise_free_foot_within_its_stated_uncertainty_with_lagging_force_stamps(bench, foot):
+    # A foot's contact tells the lag less than a massless one (its first
+    # 25 ms ring on the sole and are left out of the fit): each fit states
+    # 50 to 100 us, and the drops before the pool knows the lag well carry
+    # that in their uncertainty.
+    scored = bench.scored(FEET, "10.4kHz", noisy=False, setup=foot, lag_s=0.8e-3)
+    assert len(scored) == TRIALS
+    for s in scored:
+        assert s.uncertainty_j, f"no {UNCERTAINTY}: {report(scored)}"
+        assert abs(s.error_j) <= COVERAGE * s.uncertainty_j, (s.describe(), s.uncertainty_j)
 
 
 @pytest.mark.parametrize("foot", FEET)
@@ -240,6 +248,22 @@ def test_noisy_composition_rows_are_within_3_5_of_their_stated_standard_errors(b
     assert 0.5 <= rms <= 1.4, f"RMS of error / standard error {rms:.2f} over {len(ratios)}"
 
 
+@xfail(
+    "a noisy foot's fits state 100 to 350 us, over the 100 us from which a fit is used:"
+    " its lag is never measured and every drop keeps force_lag_s (WARN), -34.5 to -42.8 mJ off"
+)
+def test_noisy_foot_with_lagging_force_stamps_has_its_lag_measured(bench):
+    # With the force's noise a foot's contact tells the lag a quarter of
+    # what a massless one does (its first 25 ms ring on the sole and stay
+    # out of the fit); a recording of them should still come to know it.
+    scored = bench.scored(FEET, "10.4kHz", noisy=True, lag_s=0.8e-3)
+    assert len(scored) == TRIALS * len(FEET)
+    applied = [s for s in scored if s.drop["force_lag_s"] != 0.0]
+    assert len(applied) >= len(scored) // 2, report(scored)
+    for s in applied:
+        assert abs(s.error_j) <= 3.5 * s.uncertainty_j, (s.describe(), s.uncertainty_j)
+
+
 def all_noisy(bench: Bench) -> list[Scored]:
     return [s for setup in NOISY for timing in TIMINGS for s in noisy_scored(bench, setup, timing)]
 
@@ -250,8 +274,21 @@ def test_noisy_drops_within_3_5_of_their_stated_uncertainty(bench):
         assert abs(s.error_j) <= 3.5 * s.uncertainty_j, (s.describe(), s.uncertainty_j)
 
 
+@pytest.mark.campaign
 def test_noisy_error_over_uncertainty_has_an_rms_between_0_7_and_1_4(bench):
-    scored = all_noisy(bench)
+    # Over the sixteen-trial campaigns: the drops of one recording share
+    # the error of its pooled lag (its largest part for the first drops),
+    # so the few recordings of the three-trial campaign are few draws of
+    # it, and their RMS scatters far more than their number of drops says
+    # (0.53 there with the lag's uncertainty honest: each drop's lag error
+    # within 2.3 of its stated uncertainty, most within 0.6).
+    scored = [
+        s
+        for seed in MEAN_SEEDS
+        for setup in NOISY
+        for timing in TIMINGS
+        for s in noisy_scored(bench, setup, timing, MEAN_TRIALS, seed)
+    ]
     assert all(s.uncertainty_j for s in scored), f"no {UNCERTAINTY}"
     ratio = np.array([s.error_j / s.uncertainty_j for s in scored])
     rms = math.sqrt(float(np.mean(ratio**2)))

@@ -73,7 +73,16 @@ class LagFitSettings:
     noise_floor_n: float = 0.02  # robust spreads are taken as at least this
     min_force_fraction: float = 0.1  # of the peak force
     min_samples: int = 20
-    max_std_s: float = 50e-6  # a larger standard error refuses the fit
+    #: A larger standard error refuses the fit: a tenth of the force's 1 ms
+    #: sample interval. The first fit accepted is applied alone, and within
+    #: this the loop changes with the lag about linearly, so the lag's
+    #: uncertainty carries into the energies as stated; beyond, a force
+    #: sample next to touch-down crosses it (on a 35 N viscous step under
+    #: 0.3 N of noise, fits 150 to 320 us off moved the loop by 40 to 52 mJ,
+    #: where its slope in the lag gave 14 to 28). Below, the pool's
+    #: inverse-variance weights give a weak fit the little it knows (a
+    #: fit's error carries the force's own noise through the fit).
+    max_std_s: float = 100e-6
     mass_tolerance: float = 0.25  # relative, fitted mass against the condition's
     max_rms_fraction: float = 0.1  # residual RMS against the force's spread
     fit_mass: bool = True

@@ -171,8 +171,12 @@ class SensorTiming:
         if pooled.std_s > LAG_WARN_S:
             warning = (
                 f"the force lag is poorly determined: {pooled.lag_s * 1e6:.0f} +-"
-                f" {pooled.std_s * 1e6:.0f} us (the fits scatter {pooled.spread_s * 1e6:.0f} us"
-                " beyond their errors)"
+                f" {pooled.std_s * 1e6:.0f} us from {pooled.fits} contact(s)"
+                + (
+                    f" (the fits scatter {pooled.spread_s * 1e6:.0f} us beyond their errors)"
+                    if pooled.spread_s > 0
+                    else ""
+                )
             )
         return ForceLag(pooled.lag_s, pooled.std_s, source, fit, pooled, warning)
 
