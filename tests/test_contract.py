@@ -400,3 +400,11 @@ def test_a_batch_at_the_edges_of_the_rules_is_taken():
     table[5, contract.FLAGS] = float(int(EncoderFlag.PARITY_ERROR) | int(EncoderFlag.LATE))
     table[5, contract.VALUE] = math.nan  # allowed: the sample is flagged
     assert ENCODER.check(table) is not None
+
+
+def test_stamp_parts_keep_the_nanoseconds_within_their_range():
+    stamp_parts = contract.stamp_parts
+    assert stamp_parts(3.25) == (3, 250_000_000)
+    assert stamp_parts(12.999_999_999_9) == (12, 999_999_999)
+    sec, nanosec = stamp_parts(1_797_539_714.350355)
+    assert sec == 1_797_539_714 and abs(nanosec - 350_355_000) < 300  # the float's spacing

@@ -32,7 +32,6 @@ ROS message classes are imported only by :func:`to_rclpy`.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -41,6 +40,7 @@ import numpy as np
 
 from legdrop_analysis.figure_text import figure_text, parse_figure
 from legdrop_analysis.segmentation import WARN, DropResult
+from legdrop_daq.contract.stamps import stamp_parts
 
 #: Status name of a first contact, and of a bounce.
 DROP_NAME = "legdrop drop"
@@ -93,9 +93,8 @@ def to_rclpy(message: DropMessage) -> Any:
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
     array = DiagnosticArray()
-    sec = math.floor(message.stamp_s)
-    nanosec = min(round((message.stamp_s - sec) * 1e9), 999_999_999)
-    array.header.stamp = Time(sec=int(sec), nanosec=int(nanosec))
+    sec, nanosec = stamp_parts(message.stamp_s)
+    array.header.stamp = Time(sec=sec, nanosec=nanosec)
     status = DiagnosticStatus(
         level=bytes([message.level]),
         name=message.name,

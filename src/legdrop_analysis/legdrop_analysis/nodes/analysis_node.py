@@ -46,7 +46,6 @@ false = no legdrop/contact).
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from typing import Any
@@ -91,6 +90,7 @@ from legdrop_daq.contract import (
     diagnostics_status_name,
     parse_condition,
     rclpy_qos,
+    stamp_parts,
 )
 from legdrop_daq.node_main import run_node
 from legdrop_daq.nodes.cdr import rclpy_batches
@@ -327,9 +327,7 @@ class AnalysisNode(Node):
             rows.force_n.tolist(),
             strict=True,
         ):
-            sec = math.floor(stamp)
-            msg.header.stamp.sec = sec
-            msg.header.stamp.nanosec = min(round((stamp - sec) * 1e9), 999_999_999)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_parts(stamp)
             msg.position[0], msg.velocity[0], msg.effort[0] = c, rate, f
             self._contact.publish(msg)
 

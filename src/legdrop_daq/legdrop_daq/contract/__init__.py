@@ -7,7 +7,8 @@ acquisition nodes (legdrop_daq), the simulator (legdrop_sim) and the analysis
 
 One module per job: :mod:`.names` (topic and joint names), :mod:`.qos`,
 :mod:`.flags`, :mod:`.tables` (batches and the work loop), :mod:`.cdr`
-(batches from their serialised bytes), :mod:`.topics` (each topic's type
+(batches from their serialised bytes), :mod:`.stamps` (a stamp as a
+header's sec and nanosec), :mod:`.topics` (each topic's type
 and QoS), :mod:`.condition` and :mod:`.errors`; this
 package re-exports them all. Nothing here imports rclpy or rosbags at import
 time, so the numerical cores and their tests use it without a ROS runtime.
@@ -42,6 +43,7 @@ from legdrop_daq.contract.qos import (
     rclpy_qos,
     rosbags_qos,
 )
+from legdrop_daq.contract.stamps import stamp_parts
 from legdrop_daq.contract.tables import (
     BATCH_PERIOD_S,
     ENCODER,
@@ -101,5 +103,6 @@ __all__ = [
     "parse_condition",
     "rclpy_qos",
     "rosbags_qos",
+    "stamp_parts",
     "topic_spec",
 ]

@@ -48,6 +48,7 @@ from legdrop_daq.contract import (
     FORCE,
     FORCE_WRENCH_TOPIC,
     diagnostics_status_name,
+    stamp_parts,
 )
 from legdrop_daq.force.bridge import ForceBridge, Tare
 from legdrop_daq.force.calibration import UNO_DEFAULT_REFERENCE_V, ForceCalibration
@@ -68,11 +69,6 @@ from legdrop_daq.nodes.sensor_streams import sensor_streams
 
 _CALIBRATION = ("newtons_per_volt", "zero_n", "adc_reference_v")
 _DIAGNOSTICS_PERIOD_S = 1.0
-
-
-def _time_msg(stamp_s: float) -> Time:
-    sec = math.floor(stamp_s)
-    return Time(sec=int(sec), nanosec=min(round((stamp_s - sec) * 1e9), 999_999_999))
 
 
 class ForceBridgeNode(Node):
@@ -310,7 +306,8 @@ class ForceBridgeNode(Node):
 
     def _publish_wrench(self, stamp_s: float, force_n: float) -> None:
         msg = WrenchStamped()
-        msg.header.stamp = _time_msg(stamp_s)
+        sec, nanosec = stamp_parts(stamp_s)
+        msg.header.stamp = Time(sec=sec, nanosec=nanosec)
         msg.header.frame_id = self.frame_id
         msg.wrench.force.z = force_n
         self._wrench_pub.publish(msg)
