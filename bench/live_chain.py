@@ -271,7 +271,7 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--rt-priority", type=int, default=50, help="the sampler's SCHED_FIFO")
     parser.add_argument("--settle-s", type=float, default=2.0, help="of the campaign, not measured")
-    parser.add_argument("--budget", type=float, default=60.0, help="target, % of one core")
+    parser.add_argument("--budget", type=float, default=60.0, help="target, %% of one core")
     parser.add_argument(
         "--lead-s", type=float, default=15.0, help="nodes started this long before the campaign"
     )

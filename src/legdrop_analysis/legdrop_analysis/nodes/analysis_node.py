@@ -94,9 +94,13 @@ from legdrop_daq.contract import (
 )
 from legdrop_daq.node_main import run_node
 from legdrop_daq.nodes.cdr import rclpy_batches
+from legdrop_daq.nodes.intake import Intake
 from legdrop_daq.params import check_float, warn_unknown_parameters
 
 _BASE = AnalysisSettings()
+#: how often the batches that have come are taken: a drop waits at most this
+#: much longer (its latency target is 100 ms)
+_INTAKE_PERIOD_S = 0.02
 #: parameter -> (default, description, settings field or None)
 _PARAMETERS: dict[str, tuple[Any, str, str | None]] = {
     "mass_kg": (_BASE.mass_kg, "body mass, kg (until a condition says otherwise)", "mass_kg"),
@@ -220,8 +224,10 @@ class AnalysisNode(Node):
         qos = rclpy_qos(BATCH_QOS)
         # The batches' bytes, decoded by the contract without building messages
         self._decoders = {s.name: rclpy_batches(s) for s in (ENCODER, FORCE)}
+        # taken every two batches, not one wake each (legdrop_daq.nodes.intake)
+        self._intake = Intake(self, _INTAKE_PERIOD_S)
         for stream in (ENCODER, FORCE):
-            self.create_subscription(
+            self._intake.subscribe(
                 Float64MultiArray, stream.topic, lambda m, s=stream: self._on_batch(s, m), qos,
                 raw=True,
             )  # fmt: skip
@@ -409,10 +415,17 @@ class AnalysisNode(Node):
         if self.finished.done() or idle <= 0 or self._last_data == 0.0:
             return
         if time.monotonic() - self._last_data >= idle:
+            self._intake.take_all()  # anything that came since the last take
             self._publish(self.analyser.finish())
             for pub in (self._drops, self._loops):
                 pub.wait_for_all_acked(Duration(seconds=5.0))
             self.finished.set_result(True)
+
+    def destroy_node(self) -> None:
+        intake = getattr(self, "_intake", None)
+        if intake is not None:
+            intake.destroy()
+        super().destroy_node()
 
     def finish(self) -> int:
         # (printed: after Ctrl-C the context that logs to /rosout is gone)

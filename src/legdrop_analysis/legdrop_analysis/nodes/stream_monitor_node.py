@@ -52,10 +52,13 @@ from legdrop_daq.contract import (
 )
 from legdrop_daq.node_main import run_node
 from legdrop_daq.nodes.cdr import rclpy_batches
+from legdrop_daq.nodes.intake import Intake
 from legdrop_daq.params import declare_float, warn_unknown_parameters
 
 _STREAMS = {stream.name: stream for stream in (ENCODER, FORCE)}
 _SHOW_ROWS = 3
+#: how often the batches that have come are taken (a report waits no longer)
+_INTAKE_PERIOD_S = 0.05
 
 
 class StreamMonitorNode(Node):
@@ -103,8 +106,10 @@ class StreamMonitorNode(Node):
         qos = rclpy_qos(BATCH_QOS)
         # The batches' bytes, decoded by the contract without building messages
         self._decoders = {name: rclpy_batches(stream) for name, stream in _STREAMS.items()}
+        # taken every few batches, not one wake each (nodes.intake)
+        self._intake = Intake(self, _INTAKE_PERIOD_S)
         for stream in _STREAMS.values():
-            self.create_subscription(
+            self._intake.subscribe(
                 Float64MultiArray,
                 stream.topic,
                 lambda msg, stream=stream: self._on_batch(stream, msg),
@@ -185,6 +190,7 @@ class StreamMonitorNode(Node):
 
     def finish(self) -> int:
         """Print (and write) the final figures; the exit status."""
+        self._intake.take_all()  # what came since the last take
         summary = {
             "condition": self.condition,
             "streams": {name: h.summary() for name, h in self.health.items()},
@@ -195,6 +201,12 @@ class StreamMonitorNode(Node):
         if self.summary_path:
             Path(self.summary_path).write_text(json.dumps(summary, indent=2) + "\n")
         return 0 if all(self.health[name].intact for name in self.expect) else 1
+
+    def destroy_node(self) -> None:
+        intake = getattr(self, "_intake", None)
+        if intake is not None:
+            intake.destroy()
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:

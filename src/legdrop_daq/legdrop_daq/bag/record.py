@@ -31,6 +31,7 @@ One namespace per bench: ``legdrop-record OUT --ros-args -r __ns:=/bench2``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import math
 import queue
@@ -57,6 +58,7 @@ from legdrop_daq.contract import (
     rclpy_qos,
 )
 from legdrop_daq.nodes.cdr import rclpy_batches
+from legdrop_daq.nodes.intake import Intake
 from legdrop_daq.nodes.main import run_node
 from legdrop_daq.nodes.priority import NICE_MAX, NICE_MIN, set_process_nice
 
@@ -68,6 +70,8 @@ _QUIET_S = 0.3
 #: ... but no longer than this.
 _DRAIN_MAX_S = 5.0
 #: An idle writer syncs the bag this often (so that it holds what came).
+#: How often the messages that have come are taken from DDS.
+_INTAKE_PERIOD_S = 0.05
 _IDLE_SYNC_S = 0.05
 
 
@@ -147,14 +151,19 @@ class RecorderNode(Node):
         self._stop_reason: str | None = None
         self._stopping_since: float | None = None
         self.full: str | None = None
+        # Taken every few batches, not one wake per message (nodes.intake),
+        # each stamped with the time DDS received it.
+        self._intake = Intake(self, _INTAKE_PERIOD_S)
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
         for spec in specs:
             resolved = self.resolve_topic_name(spec.name)
-            self.create_subscription(
+            self._intake.subscribe(
                 message_class(spec.msgtype),
                 spec.name,
-                lambda data, topic=resolved: self._on_message(topic, data),
+                lambda data, info, topic=resolved: self._on_message(topic, data, info),
                 rclpy_qos(spec.qos),
                 raw=True,
+                with_info=True,
             )
             self.received[resolved] = 0
             self.not_stored[resolved] = 0
@@ -179,8 +188,14 @@ class RecorderNode(Node):
 
     # -- arrival (DDS callbacks): queue only ---------------------------------
 
-    def _on_message(self, topic: str, data: bytes) -> None:
-        self._queue.put((topic, self.get_clock().now().nanoseconds, data))
+    def _on_message(self, topic: str, data: bytes, info: dict[str, Any]) -> None:
+        # the arrival on the node's clock, as rosbag2 stamps it: DDS's receive
+        # time (system clock), or under use_sim_time the replay's clock now
+        if self._sim_time:
+            stamp_ns = self.get_clock().now().nanoseconds
+        else:
+            stamp_ns = info["received_timestamp"]
+        self._queue.put((topic, stamp_ns, data))
         self.received[topic] += 1
         self._last_arrival = time.monotonic()
 
@@ -249,6 +264,8 @@ class RecorderNode(Node):
         self.get_logger().info("recorded: " + (", ".join(parts) or "nothing yet"))
 
     def finish(self) -> int:
+        with contextlib.suppress(Exception):  # (a context Ctrl-C shut down first)
+            self._intake.take_all()  # what came since the last take
         self._queue.put(None)
         self._writer.join()
         if self.full is not None:
