@@ -126,3 +126,58 @@ def test_sample_series_keeps_good_new_samples_in_order_and_forgets_old_ones():
     assert len(series) == 3
     t, v = series.window(100.0, 100.0 + 3 / 8000)
     assert len(t) == 1 and v[0] == 0.25
+
+
+class _RowByRow(StreamHealth):
+    """The bookkeeping without its shortcut for batches in order."""
+
+    def _update_in_order(self, table: np.ndarray) -> bool:
+        return False
+
+
+class _Counted(StreamHealth):
+    """The bookkeeping as it is, counting the batches its shortcut took."""
+
+    shortcuts = 0
+
+    def _update_in_order(self, table: np.ndarray) -> bool:
+        taken = super()._update_in_order(table)
+        self.shortcuts += taken
+        return taken
+
+
+def test_batches_in_order_are_counted_as_the_row_by_row_bookkeeping_counts_them():
+    rng = np.random.default_rng(11)
+    fast, slow = _Counted(ENCODER), _RowByRow(ENCODER)
+    nxt, t = 0, 50.0
+    for _ in range(400):
+        n = int(rng.integers(1, 90))
+        idx = np.arange(nxt, nxt + n, dtype=float)
+        stamps = t + np.cumsum(rng.uniform(0.5, 2.0, n)) / 8000.0
+        flags = np.zeros(n)
+        kind = rng.random()
+        if kind < 0.1:  # a gap inside or before the batch
+            idx[int(rng.integers(0, n)) :] += int(rng.integers(1, 5))
+        elif kind < 0.15 and n > 2:  # a duplicate, a sample out of order
+            idx[1] = idx[0]
+            idx[-1] -= 2
+        elif kind < 0.2:  # a stamp that does not rise
+            stamps[int(rng.integers(0, n))] -= 0.01
+        elif kind < 0.25:
+            flags[int(rng.integers(0, n))] = int(EncoderFlag.LATE)
+        elif kind < 0.3 and n > 3:  # indices that start and end right, not one by one
+            idx[1], idx[2] = idx[2], idx[1]
+        table = np.column_stack((idx, stamps, np.zeros(n), flags))
+        new_fast, new_slow = fast.update(table), slow.update(table)
+        assert np.array_equal(new_fast, new_slow)
+        assert _figures(fast) == _figures(slow)
+        nxt, t = int(idx.max()) + 1, float(stamps.max())
+    assert 200 < fast.shortcuts < 390  # both kinds of batch were fed
+
+
+def _figures(health: StreamHealth) -> dict:
+    figures = dict(vars(health))
+    figures["gap_log"] = list(health.gap_log)
+    figures.pop("stream")
+    figures.pop("shortcuts", None)
+    return figures

@@ -81,6 +81,8 @@ class StreamHealth:
         if n == 0:
             return np.zeros(0, dtype=bool)
         self.samples += n
+        if self._update_in_order(table):
+            return np.ones(n, dtype=bool)
         index = table[:, INDEX].astype(np.int64)
         stamps = table[:, STAMP]
         flags = table[:, FLAGS].astype(np.int64)
@@ -128,6 +130,31 @@ class StreamHealth:
                 if count:
                     self.flag_counts[flag.name] = self.flag_counts.get(flag.name, 0) + count
         return step > 0
+
+    def _update_in_order(self, table: np.ndarray) -> bool:
+        """The usual batch in a few whole-array passes: the next indices one by
+        one, stamps rising, no sample flagged. False (nothing counted) for
+        any other batch, which the row-by-row bookkeeping then takes."""
+        last_index, last_stamp = self.last_index, self.last_stamp
+        if last_index is None or last_stamp is None:
+            return False
+        index = table[:, INDEX]
+        n = len(index)
+        if index[0] != last_index + 1 or index[-1] != last_index + n:
+            return False
+        # first and last fit: each step 1 exactly when none is below 1
+        if n > 1 and np.diff(index).min() < 1.0:
+            return False
+        if table[:, FLAGS].any():
+            return False
+        stamps = table[:, STAMP]
+        steps = np.diff(stamps, prepend=last_stamp)
+        if not steps.min() > 0:
+            return False
+        self.max_stamp_step_s = max(self.max_stamp_step_s, float(steps.max()))
+        self.last_index = last_index + n
+        self.last_stamp = float(stamps[-1])
+        return True
 
     def reject(self, error: Exception | str) -> None:
         """Account for a batch that could not be decoded."""

@@ -259,10 +259,15 @@ class BatchStream(TableLayout):
             ints = whole.astype(np.int64)
         if not (ints == whole).all():
             return False
-        # a negative flag field has unknown bits: refused as a negative index is
-        if ints.min() < 0 or ints[:, 0].max() >= _INDEX_LIMIT:
-            return False
-        return not (ints[:, 1] & ~self.known_flags).any()
+        # One pass for the ranges: an index below 0 or from 2**53 on, or a flag
+        # field that is negative or has an unknown bit, sets a refused bit.
+        return not (ints & self._refused_bits).any()
+
+    @functools.cached_property
+    def _refused_bits(self) -> np.ndarray:
+        """Per column of (index, flags): the int64 bits a valid value never has."""
+        index_bits = int(_INDEX_LIMIT) - 1  # 2**53 - 1: every index below the limit
+        return np.array([~index_bits, ~self.known_flags], dtype=np.int64)
 
     def _explain(self, arr: np.ndarray) -> None:
         """Raise the BatchError that says which row and column is wrong, if any."""
