@@ -60,7 +60,7 @@ from legdrop_daq.contract import (
 from legdrop_daq.nodes.cdr import rclpy_batches
 from legdrop_daq.nodes.intake import Intake
 from legdrop_daq.nodes.main import run_node
-from legdrop_daq.nodes.priority import NICE_MAX, NICE_MIN, set_process_nice
+from legdrop_daq.nodes.priority import NICE_MAX, NICE_MIN, name_this_thread, set_process_nice
 
 _STATUS_PERIOD_S = 5.0
 #: How often the stop conditions are looked at.
@@ -202,6 +202,7 @@ class RecorderNode(Node):
     # -- the writer thread -----------------------------------------------------
 
     def _write_loop(self) -> None:
+        name_this_thread("bag-writer")
         bag = self.bag
         while True:
             try:

@@ -29,6 +29,8 @@ import time
 from collections.abc import Callable
 from typing import Protocol
 
+from legdrop_daq.nodes.priority import name_this_thread
+
 
 class SerialPort(Protocol):
     """What the link needs of an open port (a ``serial.Serial`` has it)."""
@@ -117,6 +119,7 @@ class SerialLink:
             self._thread = None
 
     def _run(self) -> None:
+        name_this_thread("serial-reader")
         if self.rt_priority:
             # This thread only (Linux schedules threads): the reader then wakes
             # as bytes come however busy the machine is; it does little else.

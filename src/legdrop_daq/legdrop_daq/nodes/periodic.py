@@ -22,6 +22,8 @@ import time
 from collections.abc import Callable
 from contextlib import AbstractContextManager
 
+from legdrop_daq.nodes.priority import name_this_thread
+
 
 class Periodic:
     """Calls ``work()`` every ``period_s`` in a daemon thread until :meth:`stop`."""
@@ -63,6 +65,7 @@ class Periodic:
                 pass
 
     def _run(self) -> None:
+        name_this_thread(self._thread.name)
         due = time.monotonic() + self.period_s
         while not self._stop.wait(max(0.0, due - time.monotonic())):
             try:

@@ -52,3 +52,17 @@ def set_process_nice(nice: int) -> str | None:
                 " /etc/security/limits.d (see docs/bench-and-pi.md)"
             )
     return None
+
+
+def name_this_thread(name: str) -> None:
+    """Give the calling thread ``name`` (its first 15 bytes) in the OS, so
+    that ``top -H``, ``ps -L`` and /proc show which thread of a node costs
+    what. Python 3.11 keeps thread names to itself. Nothing happens where the
+    OS does not allow it."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(15, name.encode()[:15], 0, 0, 0)  # PR_SET_NAME
+    except (OSError, AttributeError):
+        pass
