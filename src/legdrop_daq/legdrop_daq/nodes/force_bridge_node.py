@@ -1,8 +1,10 @@
 """force_bridge_node: the Arduino force channel on legdrop/force/samples.
 
 Reads the frames of DESIGN.md section 5 from the Arduino's USB serial port
-(a pyserial reader thread), maps device time to this node's clock and
-counts to newtons (:mod:`legdrop_daq.force.bridge`), and publishes
+(a pyserial reader thread that only empties the port and notes when each
+chunk came), and with each batch parses what was read, maps device time to
+this node's clock and counts to newtons (:mod:`legdrop_daq.force.bridge`),
+and publishes
 
 - legdrop/force/samples: every sample, in batches of ``batch_period_s``;
 - legdrop/force/wrench: force.z at ``dashboard_rate_hz``, each message the
@@ -69,6 +71,9 @@ from legdrop_daq.nodes.sensor_streams import sensor_streams
 
 _CALIBRATION = ("newtons_per_volt", "zero_n", "adc_reference_v")
 _DIAGNOSTICS_PERIOD_S = 1.0
+#: At most this many of the reader's chunks per parse: the bridge keeps the
+#: receive times of the last 256 chunks for the clock's bounds.
+_CHUNKS_PER_PASS = 128
 
 
 class ForceBridgeNode(Node):
@@ -143,6 +148,7 @@ class ForceBridgeNode(Node):
         self.bridge = ForceBridge(calibration, baud=self.baud, usb_latency_s=usb_latency_s)
         self._lock = threading.Lock()
         self._rows: list[np.ndarray] = []
+        self._chunks: list[tuple[bytes, float]] = []  # read, not parsed yet
         self._peaks = PeakKeeper(dashboard_rate_hz) if dashboard_rate_hz > 0 else None
         self._pending_peaks: list[Peak] = []
         self._batch_period_s = batch_period_s
@@ -235,15 +241,25 @@ class ForceBridgeNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_data(self, chunks: list[tuple[bytes, float]]) -> None:
+        # The reader only empties the port and notes when each chunk came;
+        # the frames are parsed with the next batch (_take_chunks), several
+        # chunks in one pass: per wake of the reader that cost more than the
+        # reading.
         with self._lock:
-            rows = self.bridge.receive_chunks(chunks)
-            self._keep(rows)
-            if self._tare is not None and self._tare.done:
-                self._tare = None
-                self._tare_done.set()
+            self._chunks += chunks
+
+    def _take_chunks(self) -> None:
+        """Parse the chunks the reader has handed over (with the lock held)."""
+        chunks, self._chunks = self._chunks, []
+        for start in range(0, len(chunks), _CHUNKS_PER_PASS):
+            self._keep(self.bridge.receive_chunks(chunks[start : start + _CHUNKS_PER_PASS]))
+        if self._tare is not None and self._tare.done:
+            self._tare = None
+            self._tare_done.set()
 
     def _on_port_closed(self, receive_s: float) -> None:
         with self._lock:
+            self._take_chunks()
             self._keep(self.bridge.port_closed(receive_s))
 
     def _keep(self, rows: np.ndarray) -> None:
@@ -274,6 +290,7 @@ class ForceBridgeNode(Node):
 
     def _publish_batch(self) -> None:
         with self._lock:
+            self._take_chunks()
             rows, self._rows = self._rows, []
             peaks, self._pending_peaks = self._pending_peaks, []
             if self._peaks is not None:
@@ -418,6 +435,7 @@ class ForceBridgeNode(Node):
         self._batcher.stop()
         self.link.stop()
         with self._lock:
+            self._take_chunks()
             rows, self._rows = self._rows, []
         if rows:
             table = np.concatenate(rows)
