@@ -74,3 +74,28 @@ def test_topics_resolve_in_the_nodes_namespace(make_node):
 def test_a_period_must_be_positive(make_node):
     with pytest.raises(ValueError, match="period_s"):
         Intake(make_node("intake_bad"), 0.0)
+
+
+def test_messages_of_several_topics_reach_their_callbacks_in_the_order_they_arrived(
+    make_node, spin
+):
+    sender = make_node("intake_sender3")
+    node = make_node("intake_listener3")
+    intake = Intake(node, 3600.0)
+    got: list[str] = []
+    for name in ("a", "b"):
+        intake.subscribe(
+            String, f"intake_test/{name}", lambda m, n=name: got.append(n + m.data), QOS
+        )
+    pubs = {n: sender.create_publisher(String, f"intake_test/{n}", QOS) for n in ("a", "b")}
+    for pub in pubs.values():
+        _wait_for_match(spin, [sender, node], pub)
+    sent = []
+    for i in range(30):
+        name = "ab"[(i * 7) % 3 % 2]
+        pubs[name].publish(String(data=str(i)))
+        sent.append(name + str(i))
+        time.sleep(0.002)
+    spin([sender, node], lambda: False, 0.5)
+    assert intake.take_all() == 30
+    assert got == sent

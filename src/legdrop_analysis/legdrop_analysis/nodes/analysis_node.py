@@ -307,6 +307,9 @@ class AnalysisNode(Node):
             self.get_logger().error(f"rejected a batch: {exc}")
             return
         self._last_data = time.monotonic()
+        # Batch by batch, as they came, however many a take holds: a drop goes
+        # out as soon as the look-ahead after its lift-off is in, and the live
+        # work loop follows each contact to its end.
         if stream is ENCODER:
             results = self.analyser.add_encoder(table)
         else:

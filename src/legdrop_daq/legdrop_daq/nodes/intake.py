@@ -6,9 +6,9 @@ machines that costs more than the batch's own work. An :class:`Intake` holds
 its subscriptions on a second node that no executor spins
 (``<node>_intake`` in the graph, in the node's namespace), so DDS keeps what
 arrives in each subscription's queue (the topic's QoS depth), and every
-``period_s`` a timer of the node takes everything that has come, topic by
-topic in the order it arrived, and hands it to the callbacks in the node's
-own executor thread.
+``period_s`` a timer of the node takes everything that has come and hands it
+to the callbacks in the order DDS received it (across topics too), in the
+node's own executor thread.
 
 A message waits at most one period (plus the executor's lateness on a busy
 machine) before its callback sees it; the queue depth decides how long the
@@ -73,24 +73,30 @@ class Intake:
         return resolved
 
     def take_all(self) -> int:
-        """Take every message that has arrived and run its callback; how many."""
-        total = 0
+        """Take every message that has arrived and run the callbacks, in the
+        order DDS received the messages across all topics; how many."""
+        taken: list[tuple[int, int, Callable[..., None], Any, Any, bool]] = []
         for sub, topic, callback, with_info in self._subscriptions:
             handle = sub.handle
             while True:
                 with handle:
-                    taken = handle.take_message(sub.msg_type, sub.raw)
-                if taken is None:
+                    message = handle.take_message(sub.msg_type, sub.raw)
+                if message is None:
                     break
-                total += 1
                 self.taken[topic] += 1
-                if with_info:
-                    callback(taken[0], taken[1])
-                else:
-                    callback(taken[0])
-        if total:
+                msg, info = message
+                taken.append(
+                    (info["received_timestamp"], len(taken), callback, msg, info, with_info)
+                )
+        taken.sort(key=lambda item: (item[0], item[1]))
+        for _, _, callback, msg, info, with_info in taken:
+            if with_info:
+                callback(msg, info)
+            else:
+                callback(msg)
+        if taken:
             self.rounds += 1
-        return total
+        return len(taken)
 
     def destroy(self) -> None:
         self._timer.cancel()
