@@ -122,6 +122,18 @@ def record_under_pattern(tmp_path: Path, *record_args: str, prefix: tuple[str, .
     return recorder, pattern, bag
 
 
+def _encoder_batches(bag: Path) -> int:
+    """Encoder batches a recorder has brought to the bag's file so far."""
+    if not list(bag.glob("*.*")):
+        return 0
+    try:
+        return sum(
+            1 for c, _, _ in SalvagedBag(bag).messages() if c.topic.endswith("encoder/samples")
+        )
+    except Exception:  # the file is being created
+        return 0
+
+
 def stop(process: subprocess.Popen) -> None:
     if process.poll() is None:
         process.send_signal(signal.SIGINT)
@@ -136,9 +148,10 @@ def stop(process: subprocess.Popen) -> None:
 def test_legdrop_record_killed_keeps_all_but_its_last_half_second(tmp_path, storage):
     recorder, pattern, bag = record_under_pattern(tmp_path, "--storage", storage)
     try:
-        # 4 s after the first message has arrived (the pattern waits for the recorder)
+        # 4 s after the first batch has reached the bag (the pattern waits for
+        # the recorder; on a busy machine discovery alone may take seconds)
         deadline = time.monotonic() + 90.0
-        while not list(bag.glob("*.*")) and time.monotonic() < deadline:
+        while not _encoder_batches(bag) and time.monotonic() < deadline:
             time.sleep(0.1)
         start = time.monotonic()
         while time.monotonic() < start + 4.0 and pattern.poll() is None:
