@@ -180,4 +180,5 @@ def _figures(health: StreamHealth) -> dict:
     figures["gap_log"] = list(health.gap_log)
     figures.pop("stream")
     figures.pop("shortcuts", None)
+    figures.pop("last_in_order")
     return figures

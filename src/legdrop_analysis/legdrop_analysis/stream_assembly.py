@@ -88,6 +88,17 @@ class SampleSeries:
         fresh = self.health.update(table)
         if not len(table):
             return 0
+        if self.health.last_in_order and (
+            self._stop == self._start or table[0, STAMP] > self._t[self._stop - 1]
+        ):
+            # the usual batch: every sample new, none flagged, stamps rising
+            # past the newest kept
+            n = len(table)
+            self._reserve(n)
+            self._t[self._stop : self._stop + n] = table[:, STAMP]
+            self._v[self._stop : self._stop + n] = table[:, VALUE]
+            self._stop += n
+            return n
         if not fresh.all():
             self._dropped.extend(table[~fresh, STAMP].tolist())
         rows = table[fresh]

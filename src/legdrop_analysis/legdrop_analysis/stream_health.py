@@ -68,6 +68,9 @@ class StreamHealth:
     last_stamp: float | None = None
     max_stamp_step_s: float = 0.0
     gap_log: deque[Gap] = field(default_factory=lambda: deque(maxlen=GAP_LOG_LENGTH))
+    #: the last batch was the usual one: the next indices one by one, stamps
+    #: rising from the newest before, no sample flagged
+    last_in_order: bool = False
 
     def update(self, table: np.ndarray) -> np.ndarray:
         """Account for one decoded batch (an N x 4 contract table).
@@ -77,11 +80,13 @@ class StreamHealth:
         and out-of-order samples are False.
         """
         self.batches += 1
+        self.last_in_order = False
         n = len(table)
         if n == 0:
             return np.zeros(0, dtype=bool)
         self.samples += n
-        if self._update_in_order(table):
+        self.last_in_order = self._update_in_order(table)
+        if self.last_in_order:
             return np.ones(n, dtype=bool)
         index = table[:, INDEX].astype(np.int64)
         stamps = table[:, STAMP]
@@ -143,15 +148,21 @@ class StreamHealth:
         if index[0] != last_index + 1 or index[-1] != last_index + n:
             return False
         # first and last fit: each step 1 exactly when none is below 1
-        if n > 1 and np.diff(index).min() < 1.0:
+        if n > 1 and (index[1:] - index[:-1]).min() < 1.0:
             return False
         if table[:, FLAGS].any():
             return False
         stamps = table[:, STAMP]
-        steps = np.diff(stamps, prepend=last_stamp)
-        if not steps.min() > 0:
+        first_step = float(stamps[0]) - last_stamp
+        if not first_step > 0:
             return False
-        self.max_stamp_step_s = max(self.max_stamp_step_s, float(steps.max()))
+        largest = first_step
+        if n > 1:
+            steps = stamps[1:] - stamps[:-1]
+            if not steps.min() > 0:
+                return False
+            largest = max(largest, float(steps.max()))
+        self.max_stamp_step_s = max(self.max_stamp_step_s, largest)
         self.last_index = last_index + n
         self.last_stamp = float(stamps[-1])
         return True
