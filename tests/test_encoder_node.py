@@ -141,9 +141,16 @@ def test_encoder_node_process_delivers_8_khz_without_gaps_equal_to_the_motion(
     travel = np.ptp(expected)
     assert travel > as5311.POLE_PAIR_M  # the test crossed pole pairs
 
+    # batches of 10 ms (the node wakes every 20 ms and publishes two)
+    sizes = np.array([len(t) for t in listener.tables])
+    assert abs(np.median(sizes) - 80) <= 2, np.bincount(sizes)
     assert listener.joint_states, "no joint_state"
     js = listener.joint_states[-1]
     assert js.name == ["slider"] and np.isfinite(js.position[0]) and len(js.velocity) == 1
+    # the joint state at its 100 Hz on the samples' stamps, two a wake too
+    js_stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in listener.joint_states]
+    js_rate = (len(js_stamps) - 1) / (js_stamps[-1] - js_stamps[0])
+    assert 85.0 <= js_rate <= 101.0, js_rate
     statuses = [s for d in listener.diagnostics for s in d.status if s.name.startswith("encoder")]
     assert statuses, "no diagnostics"
     values = {kv.key: kv.value for kv in statuses[-1].values}

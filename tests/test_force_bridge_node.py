@@ -147,6 +147,10 @@ def test_every_frame_arrives_in_order_in_newtons(make_node, spin, launch, standi
     assert np.percentile(np.abs(error[2000:]), 99) < 2e-3
     assert np.all(np.diff(table[:, STAMP]) > 0)
 
+    # batches of 10 ms of samples (the node wakes every 20 ms and publishes two)
+    sizes = np.array([len(t) for t in listener.tables])
+    assert abs(np.median(sizes) - 10) <= 3, np.bincount(sizes)
+
     # The dashboard topic at about 100 Hz, and /diagnostics.
     assert 150 < len(listener.wrenches) < 450
     assert_peaks_kept(listener.wrenches, table, rate_hz=100.0)

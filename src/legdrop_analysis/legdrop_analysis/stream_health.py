@@ -143,18 +143,17 @@ class StreamHealth:
         last_index, last_stamp = self.last_index, self.last_stamp
         if last_index is None or last_stamp is None:
             return False
-        index = table[:, INDEX]
+        index, stamps = table[:, INDEX], table[:, STAMP]
         n = len(index)
-        if index[0] != last_index + 1 or index[-1] != last_index + n:
-            return False
-        # first and last fit: each step 1 exactly when none is below 1
-        if n > 1 and (index[1:] - index[:-1]).min() < 1.0:
-            return False
-        if table[:, FLAGS].any():
-            return False
-        stamps = table[:, STAMP]
         first_step = float(stamps[0]) - last_stamp
-        if not first_step > 0:
+        if (
+            index[0] != last_index + 1
+            or index[-1] != last_index + n
+            # first and last fit: each step 1 exactly when none is below 1
+            or (n > 1 and (index[1:] - index[:-1]).min() < 1.0)
+            or table[:, FLAGS].any()
+            or not first_step > 0
+        ):
             return False
         largest = first_step
         if n > 1:

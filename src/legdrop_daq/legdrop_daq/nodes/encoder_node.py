@@ -3,13 +3,15 @@
     ros2 run legdrop_daq encoder_node --ros-args --params-file config/bench.yaml
 
 A sampler process (:mod:`legdrop_daq.encoder.sampler`) reads the chip on
-absolute deadlines; this node drains its ring every batch period, decodes
-and unwraps the reads (:mod:`legdrop_daq.encoder.stream`) and publishes
+absolute deadlines; this node drains its ring every ``publish_period_s``
+(20 ms: a wake costs more than a batch's own work), decodes and unwraps the
+reads in one pass (:mod:`legdrop_daq.encoder.stream`) and publishes
 
-- legdrop/encoder/samples: every sample, in batches (index, stamp_s,
-  position_m, flags);
+- legdrop/encoder/samples: every sample, in batches of ``batch_period_s``
+  (index, stamp_s, position_m, flags), those of a wake one after the other;
 - legdrop/encoder/joint_state: the latest position and a velocity over the
-  last batch, at dashboard_rate_hz (at most once a batch; 0 = off);
+  last batch, at dashboard_rate_hz on the samples' stamps (at most once a
+  batch; 0 = off);
 - /diagnostics, once a second: achieved rate, late fraction, jitter, lost
   samples, parity errors, status flags, unwrap jumps, magnitude and the
   magnet's state (OK / WARN / ERROR);
@@ -28,6 +30,7 @@ exits. Missing hardware is one line and exit status 2.
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import threading
@@ -123,6 +126,16 @@ class EncoderNode(Node):
             self, "batch_period_s", BATCH_PERIOD_S, "time span of one batch, up to 1 s",
             positive=True, maximum=1.0, **ro,
         )  # fmt: skip
+        publish_period_s = declare_float(
+            self, "publish_period_s", 2 * BATCH_PERIOD_S,
+            "how often the node wakes to publish the batches due (>= batch_period_s)",
+            positive=True, maximum=1.0, **ro,
+        )  # fmt: skip
+        if publish_period_s < batch_period_s:
+            raise ValueError(
+                f"parameter publish_period_s ({publish_period_s:g} s) must not be shorter"
+                f" than batch_period_s ({batch_period_s:g} s)"
+            )
         zero_offset_m = declare_float(self, "zero_offset_m", 0.0, "strip position reported as 0")
         direction = declare_int(self, "direction", 1, "+1 or -1: sign of the position")
         if direction not in (1, -1):
@@ -234,20 +247,20 @@ class EncoderNode(Node):
         self.create_service(Trigger, "~/zero", self._zero)
         self.add_on_set_parameters_callback(self._check_parameters)
         self._work_lock = threading.Lock()
-        # The drain every 10 ms runs in a thread of its own (the executor
-        # waking for it would cost more than the batch, nodes.periodic); what
+        # The drain every 20 ms runs in a thread of its own (the executor
+        # waking for it would cost more than the batches, nodes.periodic); what
         # the executor's callbacks share with it is guarded by _work_lock.
         self._drainer = Periodic(
-            batch_period_s,
+            publish_period_s,
             self._drain,
             on_error=self._drain_failed,
             lock=self._work_lock,
             name="encoder-drain",
         )
-        # The joint state goes out from the drain when it is due: a timer of
-        # its own would wake the executor as often again.
+        # The joint state goes out with the batch whose stamps reach its next
+        # due time: a timer of its own would wake the executor as often again.
         self._joint_state_period_s = 1.0 / dashboard_rate_hz if dashboard_rate_hz > 0 else 0.0
-        self._joint_state_due = 0.0
+        self._joint_state_due = -math.inf
         self.create_timer(1.0, self._publish_diagnostics)
         if handle_signals and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGINT, self._on_signal)
@@ -290,12 +303,6 @@ class EncoderNode(Node):
                 return self._check_sampler()
             self.wait_for_subscribers = 0
         self._publish_batch(self.sampler.drain())
-        if self._joint_state_period_s:
-            now = time.monotonic()
-            if now >= self._joint_state_due:
-                # on a grid of the period, without catching up missed ones
-                self._joint_state_due = max(self._joint_state_due + self._joint_state_period_s, now)
-                self._publish_joint_state()
         self._check_sampler()
 
     def _drain_failed(self, exc: BaseException) -> None:
@@ -320,13 +327,16 @@ class EncoderNode(Node):
     def _publish_batch(self, slots: np.ndarray, budget_s: float = _DRAIN_BUDGET_S) -> bool:
         """Publish drained slots in batches of the usual size; True when none are left.
 
-        After a stall (or while waiting for subscribers) the ring holds more
-        than one batch period. Batches go out until the backlog is empty, or
-        ``_CATCH_UP_FACTOR`` times the batches due since the last drain are
-        out, or ``budget_s`` has been spent: a node that was held up catches
-        up at a few times real time whenever its drains come (a fixed number
-        per drain would fall further behind when the drains come late), and
-        no faster, so that its subscribers are not flooded.
+        The slots of a wake go through the pipeline in one pass and out as
+        the batches they make (two of ``batch_period_s`` at the default 20
+        ms), none left waiting for the next wake. After a stall (or while
+        waiting for subscribers) the ring holds more than a wake's worth.
+        Batches go out until the backlog is empty, or ``_CATCH_UP_FACTOR``
+        times the batches due since the last drain are out, or ``budget_s``
+        has been spent: a node that was held up catches up at a few times
+        real time whenever its drains come (a fixed number per drain would
+        fall further behind when the drains come late), and no faster, so
+        that its subscribers are not flooded.
         """
         if len(slots):
             self._backlog = np.concatenate((self._backlog, slots)) if len(self._backlog) else slots
@@ -335,23 +345,38 @@ class EncoderNode(Node):
         due = (start - self._last_publish) / self._batch_period_s
         allowed = max(3, int(_CATCH_UP_FACTOR * due))
         self._last_publish = start
+        size = self._batch_size
         while allowed > 0 and time.monotonic() - start < budget_s:
-            allowed -= 1
-            if not len(self._backlog):
+            n = len(self._backlog)
+            if not n:
                 return True
-            chunk, self._backlog = (
-                self._backlog[: self._batch_size],
-                self._backlog[self._batch_size :],
-            )
+            # as many batches as the slots make (a rest under half a batch
+            # goes with the last one), up to those still allowed
+            count = min(allowed, max(1, round(n / size)))
+            take = n if count * size >= n - size // 2 else count * size
+            block, self._backlog = self._backlog[:take], self._backlog[take:]
             lost_before = self.pipeline.stats.lost
-            table = self.pipeline.process(chunk, self.clock_map)
+            table = self.pipeline.process(block, self.clock_map)
             lost = self.pipeline.stats.lost - lost_before
             if lost:
                 self.get_logger().warning(f"{lost} samples lost before index {int(table[0, 0])}")
-            self._batches.publish(self._cdr.encode(table))
-            self.published += len(table)
-            self._last_table = table
+            for part in np.array_split(table, count):
+                self._batches.publish(self._cdr.encode(part))
+                self.published += len(part)
+                self._last_table = part
+                self._joint_state_if_due(part)
+            allowed -= count
         return not len(self._backlog)
+
+    def _joint_state_if_due(self, batch: np.ndarray) -> None:
+        if not self._joint_state_period_s or not len(batch):
+            return
+        stamp = float(batch[-1, STAMP])
+        # (half a period early is on time: a batch may end a sample short)
+        if stamp >= self._joint_state_due - 0.5 * self._joint_state_period_s:
+            # on a grid of the period, without catching up missed ones
+            self._joint_state_due = max(self._joint_state_due + self._joint_state_period_s, stamp)
+            self._publish_joint_state()
 
     # -- dashboard, diagnostics, zero ---------------------------------------
 

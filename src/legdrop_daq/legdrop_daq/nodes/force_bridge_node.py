@@ -6,7 +6,8 @@ chunk came), and with each batch parses what was read, maps device time to
 this node's clock and counts to newtons (:mod:`legdrop_daq.force.bridge`),
 and publishes
 
-- legdrop/force/samples: every sample, in batches of ``batch_period_s``;
+- legdrop/force/samples: every sample, in batches of ``batch_period_s``,
+  those of a wake (every ``publish_period_s``, 20 ms) one after the other;
 - legdrop/force/wrench: force.z at ``dashboard_rate_hz``, each message the
   sample of largest magnitude in its window of 1 / dashboard_rate_hz s
   (:mod:`legdrop_daq.force.peaks`: no impact peak is lost), stamped with
@@ -105,6 +106,16 @@ class ForceBridgeNode(Node):
             self, "batch_period_s", BATCH_PERIOD_S, "time span of one batch, up to 1 s",
             positive=True, maximum=1.0, **ro,
         )  # fmt: skip
+        publish_period_s = declare_float(
+            self, "publish_period_s", 2 * BATCH_PERIOD_S,
+            "how often the node wakes to publish the batches due (>= batch_period_s)",
+            positive=True, maximum=1.0, **ro,
+        )  # fmt: skip
+        if publish_period_s < batch_period_s:
+            raise ValueError(
+                f"parameter publish_period_s ({publish_period_s:g} s) must not be shorter"
+                f" than batch_period_s ({batch_period_s:g} s)"
+            )
         dashboard_rate_hz = declare_float(
             self, "dashboard_rate_hz", 100.0,
             "legdrop/force/wrench rate (peak of each window, at most one per sample);"
@@ -152,6 +163,7 @@ class ForceBridgeNode(Node):
         self._peaks = PeakKeeper(dashboard_rate_hz) if dashboard_rate_hz > 0 else None
         self._pending_peaks: list[Peak] = []
         self._batch_period_s = batch_period_s
+        self._batch_rows = max(1.0, FORCE.rate_hz * batch_period_s)  # samples in a batch
         self._tare: Tare | None = None
         self._tare_done = threading.Event()
         self._link_message = "not started"
@@ -169,10 +181,13 @@ class ForceBridgeNode(Node):
         self.create_service(Trigger, "~/tare", self._on_tare)
         self.add_on_set_parameters_callback(self._check_change)
         self.add_post_set_parameters_callback(self._apply_change)
-        # every 10 ms: a thread of its own, the executor waking for it would
-        # cost more than the batch (nodes.periodic)
+        # every 20 ms: a thread of its own, the executor waking for it would
+        # cost more than the batches (nodes.periodic)
         self._batcher = Periodic(
-            batch_period_s, self._publish_batch, on_error=self._batches_failed, name="force-batches"
+            publish_period_s,
+            self._publish_batch,
+            on_error=self._batches_failed,
+            name="force-batches",
         )
         self.create_timer(_DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
 
@@ -299,7 +314,10 @@ class ForceBridgeNode(Node):
                 # batch periods.
                 peaks += self._peaks.flush(self._now() - 3 * self._batch_period_s)
         if rows:
-            self._samples_pub.publish(self._cdr.encode(np.concatenate(rows)))
+            table = np.concatenate(rows)
+            # the wake's samples as the batches they make (two at the defaults)
+            for part in np.array_split(table, max(1, round(len(table) / self._batch_rows))):
+                self._samples_pub.publish(self._cdr.encode(part))
         for stamp_s, force_n in peaks:
             self._publish_wrench(stamp_s, force_n)
         if (
