@@ -314,7 +314,8 @@ class AnalysisNode(Node):
             results = self.analyser.add_encoder(table)
         else:
             results = self.analyser.add_force(table)
-        if self.get_parameter("contact_stream").value:
+        # (after the force batches: the live rows are the force samples')
+        if stream is FORCE and self.get_parameter("contact_stream").value:
             self._publish_contact(self._live.update(self.analyser))
         self._publish(results)
 
