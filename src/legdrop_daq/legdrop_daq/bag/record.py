@@ -6,13 +6,14 @@
 For a pip-only install without ``ros2 bag``. Subscribes to every topic of the
 contract (or those named) with the contract's reliable QoS (transient local
 for the condition, so the condition in force is in every bag), stores each
-message as the serialised bytes that arrived, stamped with the node clock at
-arrival (as rosbag2 does), and on Ctrl-C, SIGTERM or the end of --duration
-takes what is still on its way (until nothing has come for 0.3 s, at most
-5 s) and closes the bag cleanly.
+message as the serialised bytes that arrived, stamped with the time DDS
+received it (the node clock under use_sim_time, as rosbag2 does), and on
+Ctrl-C, SIGTERM or the end of --duration takes what is still on its way
+(until nothing has come for 0.3 s, at most 5 s) and closes the bag cleanly.
 
-The DDS callbacks only queue what arrives; a writer thread stores it, so a
-slow disk holds up neither DDS nor the count. The bag reaches the file at
+Every 50 ms the node takes what has arrived (``legdrop_daq.nodes.intake``)
+and only queues it; a writer thread stores it, so a slow disk holds up
+neither DDS nor the count. The bag reaches the file at
 least every 0.25 s and the disk every 0.5 s (:mod:`legdrop_daq.bag.storage`):
 killed (SIGKILL, a power cut), the recorder loses at most that much, and
 ``legdrop-analyze`` and ``legdrop-play`` read what is left. When the disk is
@@ -32,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import importlib
 import math
 import queue
@@ -70,8 +72,11 @@ _QUIET_S = 0.3
 #: ... but no longer than this.
 _DRAIN_MAX_S = 5.0
 #: An idle writer syncs the bag this often (so that it holds what came).
-#: How often the messages that have come are taken from DDS.
+#: How often the messages that have come are taken from DDS ...
 _INTAKE_PERIOD_S = 0.05
+#: ... which keeps at least this many of each topic meanwhile (the reader's
+#: own history: a second of legdrop/contact, whose contract depth is 100).
+_READER_DEPTH = 1000
 _IDLE_SYNC_S = 0.05
 
 
@@ -161,7 +166,7 @@ class RecorderNode(Node):
                 message_class(spec.msgtype),
                 spec.name,
                 lambda data, info, topic=resolved: self._on_message(topic, data, info),
-                rclpy_qos(spec.qos),
+                rclpy_qos(dataclasses.replace(spec.qos, depth=max(spec.qos.depth, _READER_DEPTH))),
                 raw=True,
                 with_info=True,
             )
@@ -174,7 +179,7 @@ class RecorderNode(Node):
         self._deadline = time.monotonic() + duration_s if duration_s > 0 else math.inf
         self.create_timer(_STOP_CHECK_S, self._check_stop)
         self.create_timer(_STATUS_PERIOD_S, self._status)
-        # The DDS callbacks wait for the interpreter lock while the writer holds
+        # The intake waits for the interpreter lock while the writer holds
         # it: hand it over every millisecond rather than every five.
         sys.setswitchinterval(0.001)
         self._writer = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
@@ -186,7 +191,7 @@ class RecorderNode(Node):
             f"recording {len(specs)} topics into {self.bag.path} ({storage}); Ctrl-C to stop"
         )
 
-    # -- arrival (DDS callbacks): queue only ---------------------------------
+    # -- arrival (the intake's callbacks): queue only --------------------------
 
     def _on_message(self, topic: str, data: bytes, info: dict[str, Any]) -> None:
         # the arrival on the node's clock, as rosbag2 stamps it: DDS's receive
