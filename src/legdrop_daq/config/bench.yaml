@@ -27,6 +27,7 @@
     csn_line: -1              # GPIO line for CSn; -1 = the SPI chip select (CE0)
     rate_hz: 8000.0
     batch_period_s: 0.01
+    publish_period_s: 0.02    # the node wakes this often and publishes the batches due
     zero_offset_m: 0.0
     direction: 1              # +1 or -1: sign of hip height along the strip
     joint_name: slider
@@ -53,6 +54,7 @@
     zero_n: 0.0               # force at 0 counts; ~/tare sets it
     tare_samples: 200         # samples ~/tare averages
     batch_period_s: 0.01
+    publish_period_s: 0.02    # the node wakes this often and publishes the batches due
     dashboard_rate_hz: 100.0  # legdrop/force/wrench; 0 = off
     frame_id: force_plate     # legdrop/force/wrench header
     retry_period_s: 1.0       # a missing port is tried again this often
