@@ -100,6 +100,16 @@ def test_condition_node_refuses_a_free_drop_without_its_height_in_one_line(launc
         ("force_bridge_node", ["-p", "newtons_per_volt:=10.0", "-p", "baud:=0"], ">= 1"),
         ("force_bridge_node", ["-p", "newtons_per_volt:=10.0", "-p", "nice:=-30"], ">= -20"),
         ("pattern_node", ["-p", "duration_s:=-1.0"], ">= 0"),
+        (
+            "encoder_node",
+            ["-p", "backend:=emulated", "-p", "publish_period_s:=0.005"],
+            "must not be shorter than batch_period_s",
+        ),
+        (
+            "force_bridge_node",
+            ["-p", "newtons_per_volt:=10.0", "-p", "publish_period_s:=0.005"],
+            "must not be shorter than batch_period_s",
+        ),
     ],
 )
 def test_a_bad_parameter_value_stops_the_node_in_one_line(launch, executable, args, says):

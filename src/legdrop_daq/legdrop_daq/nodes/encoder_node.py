@@ -65,6 +65,7 @@ from legdrop_daq.encoder.stream import ClockMap, EncoderPipeline
 from legdrop_daq.nodes.main import run_node
 from legdrop_daq.nodes.params import (
     check_float,
+    declare_batch_periods,
     declare_float,
     declare_int,
     declare_nice,
@@ -122,20 +123,7 @@ class EncoderNode(Node):
             self, "rate_hz", ENCODER.rate_hz, "samples per second, up to 50000",
             positive=True, maximum=50_000.0, **ro,
         )  # fmt: skip
-        batch_period_s = declare_float(
-            self, "batch_period_s", BATCH_PERIOD_S, "time span of one batch, up to 1 s",
-            positive=True, maximum=1.0, **ro,
-        )  # fmt: skip
-        publish_period_s = declare_float(
-            self, "publish_period_s", 2 * BATCH_PERIOD_S,
-            "how often the node wakes to publish the batches due (>= batch_period_s)",
-            positive=True, maximum=1.0, **ro,
-        )  # fmt: skip
-        if publish_period_s < batch_period_s:
-            raise ValueError(
-                f"parameter publish_period_s ({publish_period_s:g} s) must not be shorter"
-                f" than batch_period_s ({batch_period_s:g} s)"
-            )
+        batch_period_s, publish_period_s = declare_batch_periods(self, BATCH_PERIOD_S)
         zero_offset_m = declare_float(self, "zero_offset_m", 0.0, "strip position reported as 0")
         direction = declare_int(self, "direction", 1, "+1 or -1: sign of the position")
         if direction not in (1, -1):

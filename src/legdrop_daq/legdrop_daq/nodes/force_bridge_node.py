@@ -61,6 +61,7 @@ from legdrop_daq.force.serial_link import LinkState, SerialLink, pyserial_opener
 from legdrop_daq.nodes.main import run_node
 from legdrop_daq.nodes.params import (
     check_float,
+    declare_batch_periods,
     declare_float,
     declare_int,
     declare_nice,
@@ -102,20 +103,7 @@ class ForceBridgeNode(Node):
             self, "adc_reference_v", UNO_DEFAULT_REFERENCE_V, "ADC reference voltage", positive=True
         )
         calibration = self._calibration(self._values())
-        batch_period_s = declare_float(
-            self, "batch_period_s", BATCH_PERIOD_S, "time span of one batch, up to 1 s",
-            positive=True, maximum=1.0, **ro,
-        )  # fmt: skip
-        publish_period_s = declare_float(
-            self, "publish_period_s", 2 * BATCH_PERIOD_S,
-            "how often the node wakes to publish the batches due (>= batch_period_s)",
-            positive=True, maximum=1.0, **ro,
-        )  # fmt: skip
-        if publish_period_s < batch_period_s:
-            raise ValueError(
-                f"parameter publish_period_s ({publish_period_s:g} s) must not be shorter"
-                f" than batch_period_s ({batch_period_s:g} s)"
-            )
+        batch_period_s, publish_period_s = declare_batch_periods(self, BATCH_PERIOD_S)
         dashboard_rate_hz = declare_float(
             self, "dashboard_rate_hz", 100.0,
             "legdrop/force/wrench rate (peak of each window, at most one per sample);"
