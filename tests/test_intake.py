@@ -8,7 +8,7 @@ import pytest
 from std_msgs.msg import String
 
 from legdrop_daq.contract import QosSpec, rclpy_qos
-from legdrop_daq.nodes.intake import Intake
+from legdrop_daq.nodes.intake import Intake, in_arrival_order
 
 QOS = rclpy_qos(QosSpec("reliable", "volatile", 1000))
 
@@ -39,10 +39,12 @@ def test_every_message_arrives_once_in_order_taken_in_bulk_by_the_nodes_timer(ma
     assert intake.taken == {"/intake_test/text": 300}
     # in bulk: six bursts of 50, taken in a few rounds, not 300
     assert 1 <= intake.rounds <= 30
-    # stamped when DDS received each message, not when it was taken
+    # stamped when DDS received each message, not when it was taken: the
+    # bursts 50 ms apart stay apart in the stamps, taken in one round or not
     received = [info["received_timestamp"] for _, info in got]
     assert before_ns <= received[0] <= received[-1] <= after_ns
-    assert received == sorted(received)
+    between_bursts = [received[k + 1] - received[k] for k in range(49, 299, 50)]
+    assert min(between_bursts) > 20e6, between_bursts
 
 
 def test_the_executor_never_runs_the_intakes_subscriptions(make_node, spin):
@@ -99,3 +101,15 @@ def test_messages_of_several_topics_reach_their_callbacks_in_the_order_they_arri
     spin([sender, node], lambda: False, 0.5)
     assert intake.take_all() == 30
     assert got == sent
+
+
+def test_merged_in_stamp_order_without_reordering_a_topic():
+    # topic b's third message was received before its second (a retransmission,
+    # a clock stepped back): b's own order stands
+    a = [(10, "a0"), (40, "a1")]
+    b = [(20, "b0"), (35, "b1"), (30, "b2"), (50, "b3")]
+    merged = [name for _, name in in_arrival_order([a, b])]
+    assert merged == ["a0", "b0", "b1", "b2", "a1", "b3"]
+    assert [n for n in merged if n[0] == "b"] == ["b0", "b1", "b2", "b3"]
+    assert in_arrival_order([b]) == b
+    assert in_arrival_order([]) == []

@@ -182,3 +182,49 @@ def _figures(health: StreamHealth) -> dict:
     figures.pop("shortcuts", None)
     figures.pop("last_in_order")
     return figures
+
+
+def test_a_series_keeps_what_the_row_by_row_bookkeeping_keeps():
+    from legdrop_analysis.stream_assembly import SampleSeries
+
+    rng = np.random.default_rng(5)
+    fast = SampleSeries(ENCODER, capacity=64, doubt_flags=int(EncoderFlag.LINEARITY_ALARM))
+    slow = SampleSeries(ENCODER, capacity=64, doubt_flags=int(EncoderFlag.LINEARITY_ALARM))
+    fast.health, slow.health = _Counted(ENCODER), _RowByRow(ENCODER)
+    nxt, t = 0, 10.0
+    for _ in range(300):
+        n = int(rng.integers(1, 60))
+        idx = np.arange(nxt, nxt + n, dtype=float)
+        stamps = t + np.cumsum(rng.uniform(0.5, 2.0, n)) / 8000.0
+        values = rng.normal(0.0, 1e-3, n)
+        flags = np.zeros(n)
+        kind = rng.random()
+        if kind < 0.08:
+            idx[int(rng.integers(0, n)) :] += 3  # a gap
+        elif kind < 0.12 and n > 2:
+            idx[1] = idx[0]  # a duplicate
+        elif kind < 0.18:  # a stamp back: below the newest kept, not below the last index's
+            stamps[0] = t - 5e-4
+        elif kind < 0.24:
+            row = int(rng.integers(0, n))
+            flags[row] = int(EncoderFlag.PARITY_ERROR)  # unusable
+            values[row] = np.nan
+        elif kind < 0.3:
+            flags[int(rng.integers(0, n))] = int(EncoderFlag.LINEARITY_ALARM)  # a doubt
+        elif kind < 0.36 and n > 1:
+            # the newest sample's stamp below the one before: the next batch may
+            # follow it (for the stream's health) and still not pass the series'
+            # newest kept stamp
+            stamps[-1] = stamps[-2] - 2e-4
+        table = np.column_stack((idx, stamps, values, flags))
+        assert fast.add(table) == slow.add(table)
+        if rng.random() < 0.05:
+            cut = float(stamps[0])
+            fast.trim(cut)
+            slow.trim(cut)
+        nxt, t = int(idx.max()) + 1, float(stamps[-1])
+    assert np.array_equal(fast.t, slow.t) and np.array_equal(fast.v, slow.v)
+    assert fast.dropped_stamps == slow.dropped_stamps
+    assert fast.losses(-np.inf, np.inf) == slow.losses(-np.inf, np.inf)
+    assert np.array_equal(fast.doubts(-np.inf, np.inf), slow.doubts(-np.inf, np.inf))
+    assert 150 < fast.health.shortcuts < 290  # both kinds of batch were fed

@@ -231,7 +231,8 @@ class AnalysisNode(Node):
                 Float64MultiArray, stream.topic, lambda m, s=stream: self._on_batch(s, m), qos,
                 raw=True,
             )  # fmt: skip
-        self.create_subscription(
+        # the condition too: in the order it came among the batches
+        self._intake.subscribe(
             String, CONDITION_TOPIC, self._on_condition, rclpy_qos(CONDITION_QOS)
         )
         self._drops = self.create_publisher(DiagnosticArray, DROP_TOPIC, rclpy_qos(RESULT_QOS))
@@ -314,8 +315,7 @@ class AnalysisNode(Node):
             results = self.analyser.add_encoder(table)
         else:
             results = self.analyser.add_force(table)
-        # (after the force batches: the live rows are the force samples')
-        if stream is FORCE and self.get_parameter("contact_stream").value:
+        if self.get_parameter("contact_stream").value:
             self._publish_contact(self._live.update(self.analyser))
         self._publish(results)
 

@@ -15,7 +15,8 @@ Every 50 ms the node takes what has arrived (``legdrop_daq.nodes.intake``)
 and only queues it; a writer thread stores it, so a slow disk holds up
 neither DDS nor the count. The bag reaches the file at
 least every 0.25 s and the disk every 0.5 s (:mod:`legdrop_daq.bag.storage`):
-killed (SIGKILL, a power cut), the recorder loses at most that much, and
+killed (SIGKILL, a power cut), the recorder loses at most that much (and
+what DDS held for its next take, 50 ms), and
 ``legdrop-analyze`` and ``legdrop-play`` read what is left. When the disk is
 full or the file-size limit is reached it says so in one line, closes the
 bag with what it holds (summary and metadata.yaml) and exits with status 1.
@@ -72,12 +73,12 @@ _QUIET_S = 0.3
 #: ... but no longer than this.
 _DRAIN_MAX_S = 5.0
 #: An idle writer syncs the bag this often (so that it holds what came).
+_IDLE_SYNC_S = 0.05
 #: How often the messages that have come are taken from DDS ...
 _INTAKE_PERIOD_S = 0.05
 #: ... which keeps at least this many of each topic meanwhile (the reader's
 #: own history: a second of legdrop/contact, whose contract depth is 100).
 _READER_DEPTH = 1000
-_IDLE_SYNC_S = 0.05
 
 
 def message_class(msgtype: str) -> Any:
@@ -195,11 +196,11 @@ class RecorderNode(Node):
 
     def _on_message(self, topic: str, data: bytes, info: dict[str, Any]) -> None:
         # the arrival on the node's clock, as rosbag2 stamps it: DDS's receive
-        # time (system clock), or under use_sim_time the replay's clock now
+        # time (system clock); under use_sim_time the replay's clock now, less
+        # how long the message waited for this take
+        stamp_ns = info["received_timestamp"]
         if self._sim_time:
-            stamp_ns = self.get_clock().now().nanoseconds
-        else:
-            stamp_ns = info["received_timestamp"]
+            stamp_ns = self.get_clock().now().nanoseconds - (time.time_ns() - stamp_ns)
         self._queue.put((topic, stamp_ns, data))
         self.received[topic] += 1
         self._last_arrival = time.monotonic()

@@ -360,8 +360,11 @@ class EncoderNode(Node):
         if not self._joint_state_period_s or not len(batch):
             return
         stamp = float(batch[-1, STAMP])
+        period = self._joint_state_period_s
+        if stamp < self._joint_state_due - 2 * period:
+            self._joint_state_due = stamp  # the node clock stepped back: start again
         # (half a period early is on time: a batch may end a sample short)
-        if stamp >= self._joint_state_due - 0.5 * self._joint_state_period_s:
+        if stamp >= self._joint_state_due - 0.5 * period:
             # on a grid of the period, without catching up missed ones
             self._joint_state_due = max(self._joint_state_due + self._joint_state_period_s, stamp)
             self._publish_joint_state()

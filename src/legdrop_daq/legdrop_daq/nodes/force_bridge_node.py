@@ -236,6 +236,7 @@ class ForceBridgeNode(Node):
         if any(p.name in _CALIBRATION for p in parameters):
             calibration = self._calibration(self._values())
             with self._lock:
+                self._take_chunks()  # what came before the change keeps the old one
                 self.bridge.set_calibration(calibration)
 
     # -- reader thread ---------------------------------------------------
@@ -410,6 +411,7 @@ class ForceBridgeNode(Node):
         """Average the next tare_samples samples (the reader thread collects
         them; this waits, a few tenths of a second, with the batches kept)."""
         with self._lock:
+            self._take_chunks()  # the tare takes the samples that come after the request
             tare = self.bridge.start_tare(self.tare_samples)
             self._tare_done.clear()
             self._tare = tare

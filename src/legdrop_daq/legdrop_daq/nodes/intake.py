@@ -21,6 +21,7 @@ arrival time a recorder stores, not the time it was taken.
 
 from __future__ import annotations
 
+import heapq
 from collections.abc import Callable
 from typing import Any
 
@@ -46,6 +47,9 @@ class Intake:
             context=node.context,
             enable_rosout=False,
             start_parameter_services=False,
+            # the command line's arguments are the node's (a -r __node:= would
+            # give both the same name); names come to it resolved
+            use_global_arguments=False,
         )
         self._subscriptions: list[tuple[Any, str, Callable[..., None], bool]] = []
         # Wall time, not the node's clock: under use_sim_time a replay's
@@ -74,29 +78,32 @@ class Intake:
 
     def take_all(self) -> int:
         """Take every message that has arrived and run the callbacks, in the
-        order DDS received the messages across all topics; how many."""
-        taken: list[tuple[int, int, Callable[..., None], Any, Any, bool]] = []
+        order DDS received the messages across topics, each topic's in the
+        order DDS delivered them; how many."""
+        per_topic: list[list[tuple[int, Callable[..., None], Any, Any, bool]]] = []
+        total = 0
         for sub, topic, callback, with_info in self._subscriptions:
             handle = sub.handle
+            taken: list[tuple[int, Callable[..., None], Any, Any, bool]] = []
             while True:
                 with handle:
                     message = handle.take_message(sub.msg_type, sub.raw)
                 if message is None:
                     break
-                self.taken[topic] += 1
                 msg, info = message
-                taken.append(
-                    (info["received_timestamp"], len(taken), callback, msg, info, with_info)
-                )
-        taken.sort(key=lambda item: (item[0], item[1]))
-        for _, _, callback, msg, info, with_info in taken:
+                taken.append((info["received_timestamp"], callback, msg, info, with_info))
+            if taken:
+                self.taken[topic] += len(taken)
+                total += len(taken)
+                per_topic.append(taken)
+        for _, callback, msg, info, with_info in in_arrival_order(per_topic):
             if with_info:
                 callback(msg, info)
             else:
                 callback(msg)
-        if taken:
+        if total:
             self.rounds += 1
-        return len(taken)
+        return total
 
     def destroy(self) -> None:
         self._timer.cancel()
@@ -106,3 +113,13 @@ class Intake:
 
 def _never_called(msg: Any) -> None:  # pragma: no cover - the inbox is never spun
     raise RuntimeError("an Intake's subscription was spun by an executor")
+
+
+def in_arrival_order(per_topic: list[list[tuple[Any, ...]]]) -> list[tuple[Any, ...]]:
+    """The items of several topics, each list in its topic's delivery order
+    and each item led by its receive stamp, merged by stamp. A topic's own
+    order is kept whatever its stamps say (a retransmitted batch, a system
+    clock stepped back): a merge, never a sort."""
+    if len(per_topic) == 1:
+        return per_topic[0]
+    return list(heapq.merge(*per_topic, key=lambda item: item[0]))

@@ -104,14 +104,15 @@ def declare_nice(node: Any) -> int:
 def declare_batch_periods(node: Any, default_batch_s: float) -> tuple[float, float]:
     """A sensor node's ``batch_period_s`` (the time span of one batch) and
     ``publish_period_s`` (how often it wakes to publish the batches due: a
-    wake costs more than a batch, so two at a time by default), both
+    wake costs more than a batch, so two at a time by default, or one when
+    the batches are longer), both
     read-only; ValueError when the wakes would come more often than batches."""
     batch_period_s = declare_float(
         node, "batch_period_s", default_batch_s, "time span of one batch, up to 1 s",
         positive=True, maximum=1.0, read_only=True,
     )  # fmt: skip
     publish_period_s = declare_float(
-        node, "publish_period_s", 2 * default_batch_s,
+        node, "publish_period_s", max(2 * default_batch_s, batch_period_s),
         "how often the node wakes to publish the batches due (>= batch_period_s)",
         positive=True, maximum=1.0, read_only=True,
     )  # fmt: skip
