@@ -21,7 +21,6 @@ Exit status: 0 when every expected stream arrived intact, 1 otherwise.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import sys
 import time
@@ -191,8 +190,7 @@ class StreamMonitorNode(Node):
 
     def finish(self) -> int:
         """Print (and write) the final figures; the exit status."""
-        with contextlib.suppress(Exception):  # (a context Ctrl-C shut down first)
-            self._intake.take_all()  # what came since the last take
+        self._intake.take_rest()
         summary = {
             "condition": self.condition,
             "streams": {name: h.summary() for name, h in self.health.items()},

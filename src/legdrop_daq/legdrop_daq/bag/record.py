@@ -33,7 +33,6 @@ One namespace per bench: ``legdrop-record OUT --ros-args -r __ns:=/bench2``.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
 import importlib
 import math
@@ -271,8 +270,7 @@ class RecorderNode(Node):
         self.get_logger().info("recorded: " + (", ".join(parts) or "nothing yet"))
 
     def finish(self) -> int:
-        with contextlib.suppress(Exception):  # (a context Ctrl-C shut down first)
-            self._intake.take_all()  # what came since the last take
+        self._intake.take_rest()
         self._queue.put(None)
         self._writer.join()
         if self.full is not None:

@@ -48,6 +48,9 @@ from legdrop_daq.force.protocol import (
 )
 
 _PERIOD_S = SAMPLE_PERIOD_US * 1e-6
+#: Chunks whose receive times the bridge keeps for the clock's bounds; a call
+#: with more is taken in passes of half as many.
+_ARRIVALS_KEPT = 256
 
 
 class TareError(ValueError):
@@ -89,7 +92,7 @@ class ForceBridge:
         self.unwrap = FrameUnwrapper()
         self.clock = ClockMapper(self.latency_s)
         #: (stream offset after a chunk, its receive time) of the recent chunks
-        self._arrivals: deque[tuple[int, float]] = deque(maxlen=256)
+        self._arrivals: deque[tuple[int, float]] = deque(maxlen=_ARRIVALS_KEPT)
         self._shift = 0  # published index - unwrapped index
         self._after_gap = False  # the next sample follows an outage of the port
         self._last_index: int | None = None
@@ -118,6 +121,16 @@ class ForceBridge:
         receive time, in one pass: the same rows, and the clock gets the
         same bound from every chunk (the last sample each one completed), at
         the cost of one call instead of one per chunk."""
+        if not chunks:
+            return np.empty((0, 4))
+        per_pass = _ARRIVALS_KEPT // 2
+        if len(chunks) > per_pass:
+            return np.concatenate(
+                [
+                    self.receive_chunks(chunks[start : start + per_pass])
+                    for start in range(0, len(chunks), per_pass)
+                ]
+            )
         offset = self.parser.bytes_fed
         for data, receive_s in chunks:
             offset += len(data)

@@ -73,7 +73,7 @@ from legdrop_daq.nodes.params import (
     warn_unknown_parameters,
 )
 from legdrop_daq.nodes.periodic import Periodic
-from legdrop_daq.nodes.sensor_streams import sensor_streams
+from legdrop_daq.nodes.sensor_streams import batch_count, sensor_streams
 
 #: Batches one drain publishes at most; a backlog goes out over several drains
 #: (three per batch period: twice real time). Bursts of ten per drain lost
@@ -340,7 +340,7 @@ class EncoderNode(Node):
                 return True
             # as many batches as the slots make (a rest under half a batch
             # goes with the last one), up to those still allowed
-            count = min(allowed, max(1, round(n / size)))
+            count = min(allowed, batch_count(n, size))
             take = n if count * size >= n - size // 2 else count * size
             block, self._backlog = self._backlog[:take], self._backlog[take:]
             lost_before = self.pipeline.stats.lost
@@ -366,7 +366,7 @@ class EncoderNode(Node):
         # (half a period early is on time: a batch may end a sample short)
         if stamp >= self._joint_state_due - 0.5 * period:
             # on a grid of the period, without catching up missed ones
-            self._joint_state_due = max(self._joint_state_due + self._joint_state_period_s, stamp)
+            self._joint_state_due = max(self._joint_state_due + period, stamp)
             self._publish_joint_state()
 
     # -- dashboard, diagnostics, zero ---------------------------------------

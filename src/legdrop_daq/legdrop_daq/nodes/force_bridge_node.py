@@ -69,13 +69,10 @@ from legdrop_daq.nodes.params import (
     warn_unknown_parameters,
 )
 from legdrop_daq.nodes.periodic import Periodic
-from legdrop_daq.nodes.sensor_streams import sensor_streams
+from legdrop_daq.nodes.sensor_streams import batch_count, sensor_streams
 
 _CALIBRATION = ("newtons_per_volt", "zero_n", "adc_reference_v")
 _DIAGNOSTICS_PERIOD_S = 1.0
-#: At most this many of the reader's chunks per parse: the bridge keeps the
-#: receive times of the last 256 chunks for the clock's bounds.
-_CHUNKS_PER_PASS = 128
 
 
 class ForceBridgeNode(Node):
@@ -255,8 +252,7 @@ class ForceBridgeNode(Node):
     def _take_chunks(self) -> None:
         """Parse the chunks the reader has handed over (with the lock held)."""
         chunks, self._chunks = self._chunks, []
-        for start in range(0, len(chunks), _CHUNKS_PER_PASS):
-            self._keep(self.bridge.receive_chunks(chunks[start : start + _CHUNKS_PER_PASS]))
+        self._keep(self.bridge.receive_chunks(chunks))
         if self._tare is not None and self._tare.done:
             self._tare = None
             self._tare_done.set()
@@ -305,7 +301,7 @@ class ForceBridgeNode(Node):
         if rows:
             table = np.concatenate(rows)
             # the wake's samples as the batches they make (two at the defaults)
-            for part in np.array_split(table, max(1, round(len(table) / self._batch_rows))):
+            for part in np.array_split(table, batch_count(len(table), self._batch_rows)):
                 self._samples_pub.publish(self._cdr.encode(part))
         for stamp_s, force_n in peaks:
             self._publish_wrench(stamp_s, force_n)
@@ -408,8 +404,8 @@ class ForceBridgeNode(Node):
     # -- tare ----------------------------------------------------------------
 
     def _on_tare(self, request: Trigger.Request, response: Trigger.Response) -> Any:
-        """Average the next tare_samples samples (the reader thread collects
-        them; this waits, a few tenths of a second, with the batches kept)."""
+        """Average the next tare_samples samples (parsed with the batches;
+        this waits, a few tenths of a second, with the batches kept)."""
         with self._lock:
             self._take_chunks()  # the tare takes the samples that come after the request
             tare = self.bridge.start_tare(self.tare_samples)

@@ -105,6 +105,14 @@ class Intake:
             self.rounds += 1
         return total
 
+    def take_rest(self) -> int:
+        """The last take, when the node ends: what came since the previous
+        one; nothing when the context is gone already (Ctrl-C shut it down)."""
+        try:
+            return self.take_all()
+        except Exception:  # rclpy's errors for a context or handle shut down
+            return 0
+
     def destroy(self) -> None:
         self._timer.cancel()
         self.node.destroy_timer(self._timer)

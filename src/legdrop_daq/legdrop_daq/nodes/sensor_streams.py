@@ -1,5 +1,6 @@
 """What a sensor node publishes, created in one place: its batch stream (as
-CDR bytes), its dashboard topic and /diagnostics, with the contract's QoS."""
+CDR bytes), its dashboard topic and /diagnostics, with the contract's QoS;
+and how many batches the samples of one wake make."""
 
 from __future__ import annotations
 
@@ -46,3 +47,9 @@ def sensor_streams(
             DiagnosticArray, DIAGNOSTICS_TOPIC, rclpy_qos(DIAGNOSTICS_QOS)
         ),
     )
+
+
+def batch_count(samples: int, batch_samples: float) -> int:
+    """The batches of about ``batch_samples`` each that ``samples`` make (at
+    least one): a wake of the node publishes its samples as that many."""
+    return max(1, round(samples / batch_samples))
